@@ -1,0 +1,1 @@
+"""The `dc-servo` command line."""

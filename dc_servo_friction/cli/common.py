@@ -1,0 +1,78 @@
+"""Options and helpers shared by the `dc-servo` subcommands (config loading, errors, progress)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from dc_servo_friction.core.params import Config
+from dc_servo_friction.core.schema import ConfigError, Value, load_config_file, parse_set, validate_value
+
+#: Exit code for bad input (usage, config, files), as argparse uses.
+EXIT_USAGE = 2
+
+
+class CliError(Exception):
+    """A user-facing error: printed as one line, exit code ``code``."""
+
+    def __init__(self, message: str, code: int = EXIT_USAGE) -> None:
+        """Store the message and the exit code."""
+        super().__init__(message)
+        self.code = code
+
+
+def add_config_options(parser: argparse.ArgumentParser) -> None:
+    """Add --config, --set, --reference, --compensation and --duration."""
+    parser.add_argument("--config", metavar="FILE", help="YAML parameter file (ROS params-file or nested form)")
+    parser.add_argument(
+        "--set", metavar="KEY=VALUE", action="append", default=[], dest="sets",
+        help="override one parameter by its dotted key, e.g. drive.R_A=2.5 (repeatable)",
+    )
+    parser.add_argument("--reference", metavar="NAME", help="reference.name: paper, sine, trapezoid, steps")
+    parser.add_argument(
+        "--compensation", metavar="MODE",
+        help="compensation.mode: none, inverse_model, model_following, integral, lugre_feedforward",
+    )
+    parser.add_argument("--duration", metavar="S", type=float, help="reference.duration [s]")
+
+
+def config_values(args: argparse.Namespace) -> dict[str, Value]:
+    """Merge --config, --set and the shortcut options into validated dotted values."""
+    try:
+        values: dict[str, Value] = {}
+        if getattr(args, "config", None):
+            values.update(load_config_file(Path(args.config)))
+        values.update(parse_set(getattr(args, "sets", []) or []))
+        if getattr(args, "reference", None):
+            values["reference.name"] = validate_value("reference.name", args.reference)
+        if getattr(args, "compensation", None):
+            values["compensation.mode"] = validate_value("compensation.mode", args.compensation)
+        if getattr(args, "duration", None) is not None:
+            values["reference.duration"] = validate_value("reference.duration", args.duration)
+        Config.from_values(values)  # cross-field checks (Fs >= Fc, ...) before anything starts
+    except ConfigError as exc:
+        raise CliError(str(exc)) from None
+    return values
+
+
+def load_config(args: argparse.Namespace) -> Config:
+    """Return the validated Config for the options."""
+    return Config.from_values(config_values(args))
+
+
+class Progress:
+    """Single-line progress on stderr for long runs (silent when stderr is not a terminal unless forced)."""
+
+    def __init__(self, label: str, enabled: bool | None = None) -> None:
+        """Create a progress line titled ``label``."""
+        self.label = label
+        self.enabled = sys.stderr.isatty() if enabled is None else enabled
+
+    def __call__(self, fraction: float) -> None:
+        """Show the completed fraction (0..1)."""
+        if self.enabled:
+            sys.stderr.write(f"\r{self.label}: {100.0 * fraction:5.1f} %")
+            if fraction >= 1.0:
+                sys.stderr.write("\n")
+            sys.stderr.flush()

@@ -1,0 +1,64 @@
+"""`dc-servo`: the user-facing command line.
+
+Subcommands live in their own modules (``dc_servo_friction.cli.<name>``), each with
+``add_parser(subparsers)`` and ``run(args) -> int``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from collections.abc import Sequence
+
+from dc_servo_friction import __version__
+from dc_servo_friction.cli.common import CliError
+
+SUBCOMMANDS: tuple[tuple[str, str], ...] = (
+    ("simulate", "run the closed loop offline in one process and write its bag and metrics"),
+    ("run", "spawn the five ROS nodes (no launch file), record a bag and print its analysis"),
+    ("analyze", "metrics, comparison table and plots of recorded bags"),
+    ("replay", "recompute the controller's commands from a bag and compare with the recorded ones"),
+    ("play", "republish a bag's topics with their recorded timing"),
+    ("topics", "list the topic contract and the live topics"),
+    ("echo", "print the messages of one live topic like `ros2 topic echo`"),
+    ("params", "list every parameter with its unit, default, range and description"),
+)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """Return the parser with every subcommand registered."""
+    parser = argparse.ArgumentParser(
+        prog="dc-servo",
+        description="DC servo drive with LuGre friction and the non-model-based friction compensation of "
+        "Dumitriu et al. (u_comp = u_hat_A - u_A0).",
+    )
+    parser.add_argument("--version", action="version", version=f"dc-servo {__version__}")
+    subs = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name, help_text in SUBCOMMANDS:
+        module = importlib.import_module(f"dc_servo_friction.cli.{name}")
+        sub = subs.add_parser(name, help=help_text, description=help_text)
+        module.add_parser(sub)
+        sub.set_defaults(_run=module.run)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of `dc-servo`; returns the exit code."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "command", None):
+        parser.print_help()
+        return 2
+    try:
+        return int(args._run(args))
+    except CliError as exc:
+        print(f"dc-servo {args.command}: error: {exc}", file=sys.stderr)
+        return exc.code
+    except KeyboardInterrupt:
+        print(f"dc-servo {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

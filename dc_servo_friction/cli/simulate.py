@@ -1,0 +1,136 @@
+"""`dc-servo simulate`: the offline engine from the command line.
+
+Runs drive + no-load model + controller in one process with the ROS system's sampling and hold
+semantics, prints the metrics, and with ``--out`` writes each run as a bag in the recorder's
+layout so `dc-servo analyze` and `dc-servo replay` work on it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from dataclasses import replace
+from pathlib import Path
+
+from dc_servo_friction.analysis.metrics import compute
+from dc_servo_friction.cli.common import CliError, Progress, add_config_options, config_values
+from dc_servo_friction.core.controller import MODES
+from dc_servo_friction.core.engine import RunResult, simulate
+from dc_servo_friction.core.params import Config
+from dc_servo_friction.core.reference import SCALES
+from dc_servo_friction.core.schema import ConfigError
+
+
+def add_parser(parser: argparse.ArgumentParser) -> None:
+    """Register the options of `dc-servo simulate`."""
+    add_config_options(parser)
+    parser.epilog = "--reference scales runs the paper shape at amplitudes " + ", ".join(f"{a:g}" for a in SCALES) + " rad."
+    parser.add_argument(
+        "--compare", nargs="?", const=",".join(MODES), metavar="MODES",
+        help="run several compensation modes (comma list; default all) on the same reference, one table",
+    )
+    parser.add_argument("--out", metavar="DIR", help="write one bag per run into DIR (refused if a bag exists)")
+    parser.add_argument("--storage", choices=("mcap", "sqlite3"), default="mcap", help="bag storage (default mcap)")
+    parser.add_argument("--json", metavar="FILE", help="write the metrics, one object per run, to FILE")
+    parser.add_argument("--quiet", action="store_true", help="no progress output")
+
+
+def result_row(result: RunResult, reference_label: str) -> dict[str, object]:
+    """The metrics of one run as the JSON object of `--json`."""
+    cfg = result.config
+    m = compute(result.signals, cfg.analysis.stuck_velocity)
+    row: dict[str, object] = {
+        "mode": cfg.compensation.mode,
+        "reference": reference_label,
+        "amplitude_rad": cfg.reference.amplitude,
+        "kp_v_per_rad": result.gain.kp,
+        "kp_requested_v_per_rad": result.gain.requested,
+        "kp_clamped": result.gain.clamped,
+    }
+    row.update(m.as_dict())
+    row.update(
+        sim_time_s=result.sim_time_s,
+        wall_time_s=result.wall_time_s,
+        realtime_factor=result.realtime_factor,
+    )
+    return row
+
+
+def _table(rows: list[dict[str, object]]) -> str:
+    base: dict[tuple[object, object], float] = {}
+    for r in rows:
+        if r["mode"] == "none":
+            base[(r["reference"], r["amplitude_rad"])] = float(r["rms_error_rad"])  # type: ignore[arg-type]
+    head = f"{'reference':<14} {'A [rad]':>8} {'mode':<18} {'Kp [V/rad]':>10} {'RMS e [rad]':>12} {'max e [rad]':>12} {'vs none':>8} {'stuck':>6} {'sat':>6} {'RTF':>7}"
+    lines = [head, "-" * len(head)]
+    for r in rows:
+        ref = base.get((r["reference"], r["amplitude_rad"]))
+        rms = float(r["rms_error_rad"])  # type: ignore[arg-type]
+        ratio = f"{ref / rms:7.1f}x" if ref is not None and rms > 0 else "      -"
+        kp = f"{float(r['kp_v_per_rad']):.4g}" + ("*" if r["kp_clamped"] else "")  # type: ignore[arg-type]
+        lines.append(
+            f"{r['reference']!s:<14} {float(r['amplitude_rad']):>8.0e} {r['mode']!s:<18} {kp:>10} {rms:>12.3e} "  # type: ignore[arg-type]
+            f"{float(r['max_error_rad']):>12.3e} {ratio:>8} {float(r['stuck_fraction']):>6.1%} "  # type: ignore[arg-type]
+            f"{float(r['saturated_fraction']):>6.1%} {float(r['realtime_factor']):>6.0f}x"  # type: ignore[arg-type]
+        )
+    if any(r["kp_clamped"] for r in rows):
+        lines.append("* Kp clamped to the margin limit of the no-load loop (control.stability_policy = clamp)")
+    return "\n".join(lines)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run the requested simulations; exit 0 unless a run produced non-finite signals."""
+    scales = args.reference == "scales"
+    if scales:
+        args.reference = None
+    values = config_values(args)
+    base = Config.from_values(values)
+    modes = [m.strip() for m in args.compare.split(",")] if args.compare else [base.compensation.mode]
+    for mode in modes:
+        if mode not in MODES:
+            raise CliError(f"--compare: unknown mode {mode!r}: expected one of {', '.join(MODES)}")
+    amplitudes = list(SCALES) if scales else [base.reference.amplitude]
+    label = "scales" if scales else base.reference.name
+    out_dir = Path(args.out) if args.out else None
+    if out_dir is not None:
+        out_dir.mkdir(parents=True, exist_ok=True)
+    rows: list[dict[str, object]] = []
+    diverged = False
+    for amp in amplitudes:
+        for mode in modes:
+            try:
+                cfg = replace(
+                    base,
+                    reference=replace(base.reference, amplitude=amp),
+                    compensation=replace(base.compensation, mode=mode),
+                )
+            except ConfigError as exc:
+                raise CliError(str(exc)) from None
+            name = f"{label}_{amp:g}rad_{mode}" if scales else f"{label}_{mode}"
+            progress = Progress(f"simulate {name}", enabled=False if args.quiet else None)
+            try:
+                result = simulate(cfg, progress=progress)
+            except ConfigError as exc:
+                raise CliError(str(exc)) from None
+            row = result_row(result, label)
+            if not all(math.isfinite(float(row[k])) for k in ("rms_error_rad", "max_error_rad")):  # type: ignore[arg-type]
+                diverged = True
+            if out_dir is not None:
+                from dc_servo_friction.analysis.bagio import write_result_bag
+
+                bag_path = out_dir / name
+                write_result_bag(result, bag_path, storage=args.storage)
+                row["bag"] = str(bag_path)
+            rows.append(row)
+    print(f"gain schedule: {rows[0]['kp_v_per_rad']:.4g} V/rad at x_d = {amplitudes[0]:g} rad" if len(amplitudes) == 1 else "")
+    print(_table(rows))
+    if out_dir is not None:
+        print(f"bags written to {out_dir}/")
+    if args.json:
+        Path(args.json).write_text(json.dumps(rows, indent=2) + "\n", encoding="utf-8")
+    if diverged:
+        print("dc-servo simulate: a run produced non-finite errors (diverged)", file=sys.stderr)
+        return 1
+    return 0

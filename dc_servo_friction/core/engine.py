@@ -1,0 +1,151 @@
+"""Offline closed-loop engine: drive + no-load model + controller in one process.
+
+Sampling and hold semantics (identical to the ROS system in both timing modes):
+
+* at t_k = k dt the drive is sampled (theta_k, omega_k, i_k) and the reference gives r_k;
+* the no-load loop produces its sample k (theta_0, omega_0, i_A0) and u_A0,k;
+* the controller computes u_k from sample k;
+* the drive integrates [t_k, t_{k+1}] with u_{k-1} held (zero-order hold, one period of
+  computation delay), so a command has a whole period to arrive.
+
+This is the one place that wires the core together; the nodes split the same steps across
+processes and a lock-step ROS run reproduces this engine sample for sample.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from dc_servo_friction.core.controller import PositionController
+from dc_servo_friction.core.drive import DcDrive
+from dc_servo_friction.core.noload import NoLoadLoop
+from dc_servo_friction.core.params import Config
+from dc_servo_friction.core.reference import Trajectory, sample
+from dc_servo_friction.core.schedule import GainDecision, schedule_gain
+
+#: Names and units of the recorded signals (one value per sample).
+SIGNALS: dict[str, str] = {
+    "t": "s",
+    "reference": "rad",
+    "reference_velocity": "rad/s",
+    "theta": "rad",
+    "omega": "rad/s",
+    "current": "A",
+    "voltage": "V",
+    "u_ctrl": "V",
+    "u_comp": "V",
+    "error": "rad",
+    "model_theta": "rad",
+    "model_omega": "rad/s",
+    "model_current": "A",
+    "model_voltage": "V",
+    "friction_torque": "N*m",
+    "saturated": "1",
+}
+
+
+@dataclass
+class RunResult:
+    """Signals of one run (arrays of equal length, units in :data:`SIGNALS`) and its context."""
+
+    config: Config
+    gain: GainDecision
+    signals: dict[str, np.ndarray]
+    wall_time_s: float
+    meta: dict[str, object] = field(default_factory=dict)
+
+    @property
+    def sim_time_s(self) -> float:
+        """Simulated time [s]: number of periods times the period."""
+        return float(self.signals["t"].size) * self.config.control.dt_s
+
+    @property
+    def realtime_factor(self) -> float:
+        """Simulated seconds per wall second."""
+        return self.sim_time_s / self.wall_time_s if self.wall_time_s > 0 else math.inf
+
+
+def scale_of(config: Config) -> float:
+    """Reference order of magnitude x_d [rad] used by the gain schedule (eq. 11)."""
+    return config.reference.amplitude
+
+
+def gain_for(config: Config) -> GainDecision:
+    """Schedule Kp for this configuration's reference (eq. 11, margins enforced)."""
+    return schedule_gain(config.nominal_drive, config.control, scale_of(config))
+
+
+def simulate(
+    config: Config,
+    progress: Callable[[float], None] | None = None,
+    trajectory: Trajectory | None = None,
+) -> RunResult:
+    """Run one closed-loop experiment.
+
+    Args:
+        config: Validated configuration.
+        progress: Called with the completed fraction (0..1) about ten times per run.
+        trajectory: Reference samples (default: sampled from ``config.reference``).
+    """
+    dt = config.control.dt_s
+    traj = trajectory if trajectory is not None else sample(config.reference, config.friction.vs, dt)
+    decision = gain_for(config)
+    drive = DcDrive(config.drive, config.friction, dt)
+    model = NoLoadLoop(config, decision.kp)
+    ctrl = PositionController(config, decision.kp)
+    uses_model = ctrl.mode == "model_following"
+    n = len(traj)
+    refs = traj.position.tolist()
+    cols: dict[str, list[float]] = {name: [] for name in SIGNALS if name not in ("t", "reference", "reference_velocity")}
+    (th_l, w_l, i_l, u_l, uc_l, ucomp_l, e_l, mth_l, mw_l, mi_l, mu_l, f_l, sat_l) = (
+        cols["theta"], cols["omega"], cols["current"], cols["voltage"], cols["u_ctrl"], cols["u_comp"],
+        cols["error"], cols["model_theta"], cols["model_omega"], cols["model_current"], cols["model_voltage"],
+        cols["friction_torque"], cols["saturated"],
+    )
+    pending = 0.0
+    every = max(1, n // 10)
+    start = time.perf_counter()
+    for k in range(n):
+        r = refs[k]
+        m = model.step(r)
+        ms = m.state
+        th, w, i = drive.theta, drive.omega, drive.current
+        if uses_model:
+            out = ctrl.step(r, th, w, i, ms.omega, ms.current)
+        else:
+            out = ctrl.step(r, th, w, i)
+        drive.step(pending)
+        pending = out.voltage
+        th_l.append(th)
+        w_l.append(w)
+        i_l.append(i)
+        u_l.append(out.voltage)
+        uc_l.append(out.u_ctrl)
+        ucomp_l.append(out.u_comp)
+        e_l.append(out.error)
+        mth_l.append(ms.theta)
+        mw_l.append(ms.omega)
+        mi_l.append(ms.current)
+        mu_l.append(m.voltage)
+        # Friction and saturation of the period that ends at sample k+1 are reported at sample k.
+        f_l.append(drive.friction_torque)
+        sat_l.append(1.0 if (out.saturated or drive.voltage_saturated or drive.current_saturated) else 0.0)
+        if progress is not None and (k + 1) % every == 0:
+            progress((k + 1) / n)
+    wall = time.perf_counter() - start
+    signals = {name: np.asarray(values, dtype=float) for name, values in cols.items()}
+    signals["t"] = traj.t.copy()
+    signals["reference"] = traj.position.copy()
+    signals["reference_velocity"] = traj.velocity.copy()
+    return RunResult(config, decision, signals, wall)
+
+
+def with_overrides(config: Config, **groups: dict[str, object]) -> Config:
+    """Return a copy of config with fields of groups replaced, e.g. ``compensation={'mode': 'none'}``."""
+    changes = {name: replace(getattr(config, name), **values) for name, values in groups.items()}
+    return replace(config, **changes)

@@ -1,0 +1,116 @@
+"""Discrete linear filters used by the controller, in pure Python floats for the 1 kHz loop.
+
+All filters here are discretized with the bilinear (Tustin) transform at the control period:
+it maps the stable continuous filters of eqs. 6-7 to stable discrete ones and keeps their DC
+gain. Coefficients are computed once with scipy; the per-sample update uses only floats.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+from scipy import signal
+
+
+def _check_dt(dt_s: float) -> None:
+    if not (dt_s > 0.0 and math.isfinite(dt_s)):
+        msg = f"dt_s = {dt_s!r} is out of range: expected a finite period > 0 s"
+        raise ValueError(msg)
+
+
+def tustin_tf(num: Sequence[float], den: Sequence[float], dt_s: float) -> tuple[list[float], list[float]]:
+    """Return (b, a) of the Tustin discretization of num(s)/den(s), normalised so a[0] = 1."""
+    _check_dt(dt_s)
+    bd, ad, _ = signal.cont2discrete((np.asarray(num, float), np.asarray(den, float)), dt_s, method="bilinear")
+    b = np.atleast_1d(np.squeeze(bd)).astype(float)
+    a = np.atleast_1d(np.squeeze(ad)).astype(float)
+    b = np.concatenate([np.zeros(len(a) - len(b)), b]) if len(b) < len(a) else b
+    return [float(x) / a[0] for x in b], [float(x) / a[0] for x in a]
+
+
+class DiscreteTF:
+    """A discrete transfer function b(z)/a(z) in transposed direct form II."""
+
+    def __init__(self, b: Sequence[float], a: Sequence[float]) -> None:
+        """Create the filter at rest; ``a[0]`` must be 1 and len(b) == len(a)."""
+        if len(b) != len(a) or not a or a[0] != 1.0:
+            msg = "DiscreteTF needs len(b) == len(a) and a[0] == 1"
+            raise ValueError(msg)
+        self.b = [float(x) for x in b]
+        self.a = [float(x) for x in a]
+        self.state = [0.0] * (len(a) - 1)
+
+    def reset(self, value: float = 0.0) -> None:
+        """Set the state to the steady state for a constant input ``value``."""
+        n = len(self.state)
+        if n == 0:
+            return
+        dc = sum(self.b) / sum(self.a)
+        y = dc * value
+        # Steady state of the transposed form: s_k = sum_{j>k} (b_j x - a_j y).
+        for k in range(n):
+            self.state[k] = sum(self.b[j] * value - self.a[j] * y for j in range(k + 1, n + 1))
+
+    def update(self, x: float) -> float:
+        """Filter one sample."""
+        b, a, s = self.b, self.a, self.state
+        y = b[0] * x + (s[0] if s else 0.0)
+        n = len(s)
+        for k in range(n - 1):
+            s[k] = s[k + 1] + b[k + 1] * x - a[k + 1] * y
+        if n:
+            s[n - 1] = b[n] * x - a[n] * y
+        return y
+
+    def dc_gain(self) -> float:
+        """Return b(1)/a(1)."""
+        return sum(self.b) / sum(self.a)
+
+
+class QFilter:
+    """Second-order low-pass Q(s) = 1/(tau s + 1)^2 with its first and second derivatives.
+
+    For input x it returns (Q x, s Q x, s^2 Q x): the filtered signal and its filtered first and
+    second derivatives, all proper, so eq. 9 can be evaluated on measured signals without
+    differentiating noise. State-space (phase-variable form), discretized with Tustin at dt_s.
+    """
+
+    def __init__(self, tau_s: float, dt_s: float) -> None:
+        """Create the filter at rest with time constant tau_s [s] at period dt_s [s]."""
+        _check_dt(dt_s)
+        if not (tau_s > 0.0 and math.isfinite(tau_s)):
+            msg = f"compensation.tau_q = {tau_s!r} is out of range: expected a finite time constant > 0 s"
+            raise ValueError(msg)
+        wq = 1.0 / tau_s
+        a = np.array([[0.0, 1.0], [-wq * wq, -2.0 * wq]])
+        b = np.array([[0.0], [wq * wq]])
+        c = np.vstack([np.eye(2), a[1:2, :]])
+        d = np.array([[0.0], [0.0], [wq * wq]])
+        ad, bd, cd, dd, _ = signal.cont2discrete((a, b, c, d), dt_s, method="bilinear")
+        self._a = [[float(v) for v in row] for row in ad]
+        self._b = [float(v) for v in bd[:, 0]]
+        self._c = [[float(v) for v in row] for row in cd]
+        self._d = [float(v) for v in dd[:, 0]]
+        self.x0 = 0.0
+        self.x1 = 0.0
+
+    def reset(self, value: float = 0.0) -> None:
+        """Set the state to the steady state for a constant input ``value`` (derivatives zero)."""
+        # Steady state of x[k+1] = A x + B u: x = (I - A)^-1 B u.
+        a, b = self._a, self._b
+        det = (1.0 - a[0][0]) * (1.0 - a[1][1]) - a[0][1] * a[1][0]
+        self.x0 = ((1.0 - a[1][1]) * b[0] + a[0][1] * b[1]) / det * value
+        self.x1 = (a[1][0] * b[0] + (1.0 - a[0][0]) * b[1]) / det * value
+
+    def update(self, x: float) -> tuple[float, float, float]:
+        """Filter one sample; return (Q x, s Q x, s^2 Q x) in the input's units per s^0, s^1, s^2."""
+        c, d, a, b = self._c, self._d, self._a, self._b
+        x0, x1 = self.x0, self.x1
+        y0 = c[0][0] * x0 + c[0][1] * x1 + d[0] * x
+        y1 = c[1][0] * x0 + c[1][1] * x1 + d[1] * x
+        y2 = c[2][0] * x0 + c[2][1] * x1 + d[2] * x
+        self.x0 = a[0][0] * x0 + a[0][1] * x1 + b[0] * x
+        self.x1 = a[1][0] * x0 + a[1][1] * x1 + b[1] * x
+        return y0, y1, y2

@@ -1,0 +1,93 @@
+"""LuGre friction model, eqs. 1-3 of the paper (Canudas de Wit et al., 1995).
+
+dz/dt = v - sigma0 |v| z / g(v)                        (1)
+F     = sigma0 z + sigma1 dz/dt + alpha2 v             (2)
+g(v)  = Fc + (Fs - Fc) exp(-(v / vs)^2)                (3)
+
+The bristle equation is stiff (its rate sigma0 |v| / g(v) reaches 1e7 1/s at full speed), so it is
+never integrated with forward Euler. With v frozen over a step h, eq. 1 is linear in z and has the
+exact solution used by :func:`bristle_step`, which is stable and exact for any h. This module is
+the only implementation of eqs. 1-3; the plant and the model-based baseline both call it.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+from dc_servo_friction.core.params import FrictionParams
+
+
+def stribeck(v: float, p: FrictionParams) -> float:
+    """Return g(v) [N*m] of eq. 3 for velocity v [rad/s]."""
+    r = v / p.vs
+    return p.Fc + (p.Fs - p.Fc) * math.exp(-r * r)
+
+
+def steady_state_friction(v: float, p: FrictionParams) -> float:
+    """Return the sliding friction g(v) sgn(v) + alpha2 v [N*m] that eqs. 1-2 reach at constant v."""
+    if v == 0.0:
+        return 0.0
+    return math.copysign(stribeck(v, p), v) + p.alpha2 * v
+
+
+class BristleStep(NamedTuple):
+    """Result of one exact bristle step.
+
+    Attributes:
+        z: Bristle deflection at the end of the step [rad].
+        z_mean: Mean deflection over the step [rad].
+        zdot_mean: Mean dz/dt over the step, (z_end - z_start) / h [rad/s].
+    """
+
+    z: float
+    z_mean: float
+    zdot_mean: float
+
+
+def bristle_step(z0: float, v: float, h: float, sigma0: float, g: float) -> BristleStep:
+    """Advance eq. 1 exactly over h [s] with velocity v [rad/s] and g = g(v) [N*m] held.
+
+    With a = sigma0 |v| / g, eq. 1 reads dz/dt = v - a z, whose solution relaxes to
+    z_ss = sgn(v) g / sigma0 with rate a. ``expm1`` keeps the small-a (sticking) limit exact:
+    z -> z0 + v h.
+    """
+    a_h = sigma0 * abs(v) / g * h
+    if a_h < 1.0e-9:
+        # Pure presliding: dz/dt = v to first order in a_h.
+        z1 = z0 + v * h
+        return BristleStep(z1, z0 + 0.5 * v * h, v)
+    z_ss = math.copysign(g / sigma0, v)
+    frac = -math.expm1(-a_h)  # 1 - exp(-a h)
+    z1 = z0 + (z_ss - z0) * frac
+    z_mean = z0 + (z_ss - z0) * (1.0 - frac / a_h)
+    return BristleStep(z1, z_mean, (z1 - z0) / h)
+
+
+def friction_force(z: float, zdot: float, v: float, p: FrictionParams) -> float:
+    """Return F [N*m] of eq. 2 from deflection z [rad], dz/dt [rad/s] and velocity v [rad/s]."""
+    return p.sigma0 * z + p.sigma1 * zdot + p.alpha2 * v
+
+
+class LuGreObserver:
+    """LuGre model driven by a velocity signal: predicts friction F [N*m] (used by the feedforward baseline)."""
+
+    def __init__(self, params: FrictionParams, dt_s: float) -> None:
+        """Create the observer for a fixed update period dt_s [s]."""
+        if not (dt_s > 0.0 and math.isfinite(dt_s)):
+            msg = f"dt_s = {dt_s!r} is out of range: expected a finite period > 0 s"
+            raise ValueError(msg)
+        self.params = params
+        self.dt_s = dt_s
+        self.z = 0.0
+
+    def reset(self) -> None:
+        """Forget the bristle state."""
+        self.z = 0.0
+
+    def update(self, v: float) -> float:
+        """Advance one period with velocity v [rad/s] held; return the mean friction over it [N*m]."""
+        p = self.params
+        step = bristle_step(self.z, v, self.dt_s, p.sigma0, stribeck(v, p))
+        self.z = step.z
+        return friction_force(step.z_mean, step.zdot_mean, v, p)

@@ -1,0 +1,232 @@
+"""Typed, validated parameter sets of the drive, friction, controller, compensation and reference.
+
+Each dataclass is frozen and checks every field against the one schema in
+:mod:`dc_servo_friction.core.schema` (range, finiteness) in ``__post_init__``, plus the
+cross-field rules the schema cannot express (F_S >= F_C, table shapes). Errors are
+:class:`~dc_servo_friction.core.schema.ConfigError` (a ``ValueError``) naming the field, the value
+and the allowed range.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field, fields, replace
+
+from dc_servo_friction.core.schema import ConfigError, Value, resolve, validate_value
+
+
+def _validate(obj: object, group: str) -> None:
+    for f in fields(obj):  # type: ignore[arg-type]
+        value = getattr(obj, f.name)
+        checked = validate_value(f"{group}.{f.name}", list(value) if isinstance(value, tuple) else value)
+        if isinstance(value, tuple):
+            checked = tuple(checked)  # type: ignore[arg-type]
+        object.__setattr__(obj, f.name, checked)
+
+
+@dataclass(frozen=True)
+class DriveParams:
+    """DC drive of eq. 4. Units: R_A [ohm], L_A [H], K_phi [N*m/A], J [kg*m^2], limits [V], [A]."""
+
+    R_A: float = 2.0
+    L_A: float = 4.0e-3
+    K_phi: float = 0.1
+    J: float = 2.0e-4
+    voltage_limit: float = 24.0
+    current_limit: float = 5.0
+    external_torque: float = 0.0
+    substeps: int = 10
+
+    def __post_init__(self) -> None:
+        """Validate every field against the schema."""
+        _validate(self, "drive")
+
+    @property
+    def Tm(self) -> float:  # noqa: N802 - the paper's symbol
+        """Electromechanical time constant T_m = J R_A / K_phi^2 [s] (eq. 5)."""
+        return self.J * self.R_A / self.K_phi**2
+
+    @property
+    def Ta(self) -> float:  # noqa: N802 - the paper's symbol
+        """Electrical time constant T_A = L_A / R_A [s] (eq. 5)."""
+        return self.L_A / self.R_A
+
+    @property
+    def wN(self) -> float:  # noqa: N802 - the paper's symbol
+        """Natural frequency omega_N = 1 / sqrt(T_m T_A) [rad/s] (eq. 8)."""
+        return 1.0 / math.sqrt(self.Tm * self.Ta)
+
+    @property
+    def xi(self) -> float:
+        """Damping ratio of T_m T_A s^2 + T_m s + 1 (eq. 5), used by the inverse of eq. 7."""
+        return 0.5 * self.Tm * self.wN
+
+
+@dataclass(frozen=True)
+class FrictionParams:
+    """LuGre friction of eqs. 1-3. Units: sigma0 [N*m/rad], sigma1, alpha2 [N*m*s/rad], Fc, Fs [N*m], vs [rad/s]."""
+
+    enabled: bool = True
+    sigma0: float = 1.0e3
+    sigma1: float = math.sqrt(1.0e3 * 2.0e-4)
+    alpha2: float = 5.0e-4
+    Fc: float = 0.02
+    Fs: float = 0.03
+    vs: float = 0.1
+
+    def __post_init__(self) -> None:
+        """Validate fields; F_S >= F_C (eq. 3)."""
+        _validate(self, "friction")
+        if self.Fs < self.Fc:
+            msg = f"friction.Fs = {self.Fs!r} is out of range: expected Fs >= friction.Fc = {self.Fc!r} N*m"
+            raise ConfigError(msg)
+
+
+@dataclass(frozen=True)
+class NominalParams:
+    """Controller's view of the drive as factors of the true values (model error studies)."""
+
+    R_A_factor: float = 1.0
+    L_A_factor: float = 1.0
+    K_phi_factor: float = 1.0
+    J_factor: float = 1.0
+
+    def __post_init__(self) -> None:
+        """Validate every field against the schema."""
+        _validate(self, "nominal")
+
+    def apply(self, drive: DriveParams) -> DriveParams:
+        """Return the drive as the controller believes it to be."""
+        return replace(
+            drive,
+            R_A=drive.R_A * self.R_A_factor,
+            L_A=drive.L_A * self.L_A_factor,
+            K_phi=drive.K_phi * self.K_phi_factor,
+            J=drive.J * self.J_factor,
+        )
+
+
+@dataclass(frozen=True)
+class ControlParams:
+    """Position controller of eqs. 6, 7, 11. Units: rate_hz [Hz], T_F [s], Kp [V/rad], Kp_xd [V]."""
+
+    rate_hz: float = 1000.0
+    T_F: float = 1.0e-3
+    wc_ratio: float = 3.0
+    Kp_schedule: str = "paper"
+    Kp: float = 10.0
+    Kp_xd: float = 0.1
+    Kp_table_xd: tuple[float, ...] = (1.0e-4, 1.0)
+    Kp_table_gain: tuple[float, ...] = (16.0, 1.0)
+    stability_policy: str = "clamp"
+    min_gain_margin_db: float = 6.0
+    min_phase_margin_deg: float = 30.0
+    integral_wi: float = 10.0
+
+    def __post_init__(self) -> None:
+        """Validate fields; the look-up table has matching, strictly increasing scales."""
+        _validate(self, "control")
+        xd, gain = self.Kp_table_xd, self.Kp_table_gain
+        if len(xd) != len(gain):
+            msg = (
+                f"control.Kp_table_gain has {len(gain)} entries: expected as many as "
+                f"control.Kp_table_xd ({len(xd)})"
+            )
+            raise ConfigError(msg)
+        if any(b <= a for a, b in zip(xd, xd[1:])):
+            msg = f"control.Kp_table_xd = {list(xd)!r} is not allowed: expected strictly increasing scales in rad"
+            raise ConfigError(msg)
+
+    @property
+    def dt_s(self) -> float:
+        """Control period [s]."""
+        return 1.0 / self.rate_hz
+
+
+@dataclass(frozen=True)
+class CompensationParams:
+    """Friction compensation of eqs. 9-10 and the baselines. tau_q [s]; gain, lugre_factor [-]."""
+
+    mode: str = "inverse_model"
+    tau_q: float = 1.0e-3
+    gain: float = 1.0
+    lugre_factor: float = 1.0
+
+    def __post_init__(self) -> None:
+        """Validate every field against the schema."""
+        _validate(self, "compensation")
+
+
+@dataclass(frozen=True)
+class ReferenceParams:
+    """Reference trajectory. amplitude [rad], frequency [Hz] (0 = paper's), duration [s] (0 = periods/f)."""
+
+    name: str = "paper"
+    amplitude: float = 1.0e-2
+    frequency: float = 0.0
+    periods: float = 2.0
+    duration: float = 0.0
+
+    def __post_init__(self) -> None:
+        """Validate every field against the schema."""
+        _validate(self, "reference")
+
+
+@dataclass(frozen=True)
+class AnalysisParams:
+    """Analysis thresholds. stuck_velocity [rad/s]."""
+
+    stuck_velocity: float = 1.0e-4
+
+    def __post_init__(self) -> None:
+        """Validate every field against the schema."""
+        _validate(self, "analysis")
+
+
+@dataclass(frozen=True)
+class Config:
+    """The whole validated configuration of one experiment."""
+
+    drive: DriveParams = field(default_factory=DriveParams)
+    friction: FrictionParams = field(default_factory=FrictionParams)
+    nominal: NominalParams = field(default_factory=NominalParams)
+    control: ControlParams = field(default_factory=ControlParams)
+    compensation: CompensationParams = field(default_factory=CompensationParams)
+    reference: ReferenceParams = field(default_factory=ReferenceParams)
+    analysis: AnalysisParams = field(default_factory=AnalysisParams)
+
+    @staticmethod
+    def from_values(values: Mapping[str, Value] | None = None) -> Config:
+        """Build a Config from dotted keys (missing keys take the schema's defaults)."""
+        full = resolve(values)
+        groups: dict[str, dict[str, object]] = {}
+        known = {f.name for f in fields(Config)}
+        for key, value in full.items():
+            group, _, name = key.partition(".")
+            if group in known:  # node-only groups (timing.*, recorder.*) are not part of the experiment
+                groups.setdefault(group, {})[name] = tuple(value) if isinstance(value, list) else value
+        return Config(
+            drive=DriveParams(**groups["drive"]),  # type: ignore[arg-type]
+            friction=FrictionParams(**groups["friction"]),  # type: ignore[arg-type]
+            nominal=NominalParams(**groups["nominal"]),  # type: ignore[arg-type]
+            control=ControlParams(**groups["control"]),  # type: ignore[arg-type]
+            compensation=CompensationParams(**groups["compensation"]),  # type: ignore[arg-type]
+            reference=ReferenceParams(**groups["reference"]),  # type: ignore[arg-type]
+            analysis=AnalysisParams(**groups["analysis"]),  # type: ignore[arg-type]
+        )
+
+    def to_values(self) -> dict[str, Value]:
+        """Return the dotted-key form (the inverse of :meth:`from_values`)."""
+        out: dict[str, Value] = {}
+        for group_name in ("drive", "friction", "nominal", "control", "compensation", "reference", "analysis"):
+            group = getattr(self, group_name)
+            for f in fields(group):
+                value = getattr(group, f.name)
+                out[f"{group_name}.{f.name}"] = list(value) if isinstance(value, tuple) else value
+        return out
+
+    @property
+    def nominal_drive(self) -> DriveParams:
+        """The drive as the controller and the no-load model see it."""
+        return self.nominal.apply(self.drive)

@@ -1,0 +1,199 @@
+"""Controller transfer functions, stability margins of the no-load loop and gain scheduling (eqs. 5-8, 11).
+
+Controller (between the P gain and the motor voltage):
+
+    H_R(s)     = 1 / (1 + s T_F)                                               (6)
+    H_inv(s)   = (wc/wN)^2 (s^2 + 2 xi wN s + wN^2) / (s^2 + 2 xi wc s + wc^2)   (7, normalised)
+
+As printed, eq. 7 has DC gain (wN/wc)^2; the factor (wc/wN)^2 makes it unity so Kp keeps the
+meaning of eq. 11 (volts per radian of position error). xi is the damping ratio of the drive's own
+denominator T_m T_A s^2 + T_m s + 1 (eq. 5), so H_inv * H_Mcc = wc^2 / (K_phi (s^2 + 2 xi wc s + wc^2)):
+the motor poles are replaced by the wc poles.
+
+The no-load loop used for the margins is the discrete loop as it runs: Kp * C(z) * P(z) * z^-1 with
+C = Tustin(H_R H_inv), P = ZOH(H_Mcc(s) / s) and one period of computation delay (the command
+computed from sample k is applied from sample k+1 on).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import signal
+
+from dc_servo_friction.core.params import ControlParams, DriveParams
+from dc_servo_friction.core.schema import ConfigError
+
+
+def controller_tf(drive: DriveParams, control: ControlParams) -> tuple[list[float], list[float]]:
+    """Return (num, den) in s of H_R(s) * H_inv(s) (eqs. 6-7, unity DC gain)."""
+    wn, xi = drive.wN, drive.xi
+    wc = control.wc_ratio * wn
+    k = (wc / wn) ** 2
+    num = np.polymul([k], [1.0, 2.0 * xi * wn, wn * wn])
+    den = np.polymul([control.T_F, 1.0], [1.0, 2.0 * xi * wc, wc * wc])
+    return [float(x) for x in num], [float(x) for x in den]
+
+
+def motor_tf(drive: DriveParams) -> tuple[list[float], list[float]]:
+    """Return (num, den) of omega/u_A = H_Mcc(s) = 1 / (K_phi (T_m T_A s^2 + T_m s + 1)) (eq. 5)."""
+    return [1.0], [drive.K_phi * drive.Tm * drive.Ta, drive.K_phi * drive.Tm, drive.K_phi]
+
+
+def open_loop(drive: DriveParams, control: ControlParams) -> tuple[np.ndarray, np.ndarray]:
+    """Return (num, den) in z of the unit-gain discrete loop C(z) P(z) z^-1."""
+    dt = control.dt_s
+    cn, cd = controller_tf(drive, control)
+    cbd, cad, _ = signal.cont2discrete((cn, cd), dt, method="bilinear")
+    mn, md = motor_tf(drive)
+    pbd, pad, _ = signal.cont2discrete((mn, np.polymul(md, [1.0, 0.0])), dt, method="zoh")
+    num = np.polymul(np.squeeze(cbd), np.squeeze(pbd))
+    den = np.polymul(np.polymul(np.squeeze(cad), np.squeeze(pad)), [1.0, 0.0])
+    return np.trim_zeros(np.atleast_1d(num), "f"), np.atleast_1d(den)
+
+
+@dataclass(frozen=True)
+class Margins:
+    """Stability of the no-load loop at one gain.
+
+    Attributes:
+        kp: P gain [V/rad].
+        gain_margin_db: Gain margin [dB] (inf if the phase never crosses -180 deg).
+        phase_margin_deg: Phase margin [deg].
+        crossover_rad_s: Gain crossover frequency [rad/s].
+        max_pole_radius: Largest closed-loop pole magnitude (< 1: stable).
+    """
+
+    kp: float
+    gain_margin_db: float
+    phase_margin_deg: float
+    crossover_rad_s: float
+    max_pole_radius: float
+
+    @property
+    def stable(self) -> bool:
+        """True if every closed-loop pole lies inside the unit circle."""
+        return self.max_pole_radius < 1.0
+
+
+def _frequency_grid(dt_s: float) -> np.ndarray:
+    return np.logspace(-3.0, math.log10(math.pi / dt_s * 0.999999), 4000)
+
+
+def loop_response(kp: float, drive: DriveParams, control: ControlParams, w: np.ndarray) -> np.ndarray:
+    """Return the complex loop response Kp C P z^-1 at frequencies w [rad/s]."""
+    num, den = open_loop(drive, control)
+    z = np.exp(1j * w * control.dt_s)
+    return kp * np.polyval(num, z) / np.polyval(den, z)
+
+
+def margins(kp: float, drive: DriveParams, control: ControlParams) -> Margins:
+    """Compute gain and phase margins and closed-loop pole radius of the discrete no-load loop."""
+    w = _frequency_grid(control.dt_s)
+    resp = loop_response(kp, drive, control, w)
+    mag = np.abs(resp)
+    phase = np.unwrap(np.angle(resp))
+    # The loop has one integrator: phase starts near -90 deg; shift the unwrap to that branch.
+    phase -= 2.0 * math.pi * np.round((phase[0] + math.pi / 2.0) / (2.0 * math.pi))
+    gm_db = math.inf
+    idx = np.nonzero(np.diff(np.sign(phase + math.pi)))[0]
+    if idx.size:
+        j = int(idx[0])
+        frac = (-math.pi - phase[j]) / (phase[j + 1] - phase[j])
+        m180 = mag[j] * (mag[j + 1] / mag[j]) ** frac
+        gm_db = -20.0 * math.log10(m180)
+    pm_deg, wc = math.inf, 0.0
+    idx = np.nonzero(np.diff(np.sign(mag - 1.0)))[0]
+    if idx.size:
+        j = int(idx[0])
+        frac = math.log(1.0 / mag[j]) / math.log(mag[j + 1] / mag[j])
+        ph = phase[j] + frac * (phase[j + 1] - phase[j])
+        wc = float(w[j] * (w[j + 1] / w[j]) ** frac)
+        pm_deg = math.degrees(ph + math.pi)
+    num, den = open_loop(drive, control)
+    char = np.polyadd(den, kp * num)
+    radius = float(np.max(np.abs(np.roots(char))))
+    return Margins(kp, gm_db, pm_deg, wc, radius)
+
+
+def max_gain(drive: DriveParams, control: ControlParams) -> float:
+    """Largest Kp [V/rad] meeting the required gain and phase margins (and stable)."""
+
+    def ok(kp: float) -> bool:
+        m = margins(kp, drive, control)
+        return m.stable and m.gain_margin_db >= control.min_gain_margin_db and m.phase_margin_deg >= control.min_phase_margin_deg
+
+    lo, hi = 1.0e-6, 1.0
+    if not ok(lo):
+        return 0.0
+    while ok(hi) and hi < 1.0e9:
+        lo, hi = hi, hi * 2.0
+    for _ in range(40):
+        mid = math.sqrt(lo * hi)
+        lo, hi = (mid, hi) if ok(mid) else (lo, mid)
+    return lo
+
+
+def requested_gain(control: ControlParams, scale_rad: float) -> float:
+    """Return the scheduled P gain [V/rad] for a reference of order of magnitude scale_rad [rad] (eq. 11)."""
+    if not (scale_rad > 0.0 and math.isfinite(scale_rad)):
+        msg = f"reference scale x_d = {scale_rad!r} is out of range: expected a finite amplitude > 0 rad"
+        raise ConfigError(msg)
+    if control.Kp_schedule == "fixed":
+        return control.Kp
+    if control.Kp_schedule == "paper":
+        return control.Kp_xd / scale_rad
+    lx = np.log(np.asarray(control.Kp_table_xd))
+    lg = np.log(np.asarray(control.Kp_table_gain))
+    return float(np.exp(np.interp(math.log(scale_rad), lx, lg)))
+
+
+@dataclass(frozen=True)
+class GainDecision:
+    """Outcome of gain scheduling.
+
+    Attributes:
+        kp: Gain used [V/rad].
+        requested: Gain the schedule asked for [V/rad].
+        limit: Largest gain meeting the margins [V/rad].
+        clamped: True if ``kp < requested`` because of the margins.
+        margins: Margins at ``kp``.
+    """
+
+    kp: float
+    requested: float
+    limit: float
+    clamped: bool
+    margins: Margins
+
+    def describe(self) -> str:
+        """One line for logs: gain, margins and whether it was clamped."""
+        m = self.margins
+        text = f"Kp = {self.kp:.4g} V/rad (GM {m.gain_margin_db:.1f} dB, PM {m.phase_margin_deg:.1f} deg)"
+        if self.clamped:
+            text += f"; schedule asked {self.requested:.4g} V/rad, clamped to the margin limit {self.limit:.4g}"
+        return text
+
+
+def schedule_gain(drive: DriveParams, control: ControlParams, scale_rad: float) -> GainDecision:
+    """Schedule Kp for the reference scale and enforce the margins by ``control.stability_policy``.
+
+    Raises:
+        ConfigError: the policy is ``refuse`` and the scheduled gain violates the margins.
+    """
+    req = requested_gain(control, scale_rad)
+    limit = max_gain(drive, control)
+    if req <= limit:
+        return GainDecision(req, req, limit, False, margins(req, drive, control))
+    if control.stability_policy == "refuse":
+        m = margins(req, drive, control)
+        msg = (
+            f"scheduled Kp = {req:.4g} V/rad for x_d = {scale_rad:g} rad violates the margins "
+            f"(GM {m.gain_margin_db:.1f} dB, PM {m.phase_margin_deg:.1f} deg; required "
+            f"{control.min_gain_margin_db:g} dB, {control.min_phase_margin_deg:g} deg): largest allowed Kp is "
+            f"{limit:.4g} V/rad (control.stability_policy = refuse)"
+        )
+        raise ConfigError(msg)
+    return GainDecision(limit, req, limit, True, margins(limit, drive, control))

@@ -1,0 +1,327 @@
+"""The one parameter schema: names, types, defaults, units, ranges and descriptions.
+
+Every configurable value of the system is declared here exactly once. The YAML files in
+``config/``, the ``--set key=value`` options of the CLI and the ROS parameters of the nodes
+all use these dotted keys (``drive.R_A``, ``friction.Fs``, ...), which follow the paper's
+symbols. The nodes turn each :class:`ParamSpec` into a ``ParameterDescriptor``; the CLI and the
+offline engine call :func:`validate_value` and :func:`load_config_file` directly.
+"""
+
+from __future__ import annotations
+
+import difflib
+import math
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Union
+
+Value = Union[bool, int, float, str, list[float]]
+
+
+class ConfigError(ValueError):
+    """A configuration value, key or file is invalid; the message names it and the allowed range."""
+
+
+@dataclass(frozen=True)
+class ParamSpec:
+    """Declaration of one parameter.
+
+    Attributes:
+        key: Dotted name, e.g. ``drive.R_A``.
+        default: Default value; its Python type is the parameter's type.
+        unit: Physical unit ("" for dimensionless or text).
+        description: What the parameter means (paper equation where relevant).
+        low: Lower bound or None.
+        high: Upper bound or None.
+        low_open: True if the lower bound is excluded (``value > low``).
+        choices: Allowed values of a text parameter.
+        read_only: True where a change mid-run makes no sense (structure, rate, mode).
+    """
+
+    key: str
+    default: Value
+    unit: str
+    description: str
+    low: float | None = None
+    high: float | None = None
+    low_open: bool = False
+    choices: tuple[str, ...] = ()
+    read_only: bool = False
+
+    @property
+    def kind(self) -> type:
+        """Python type of the value (bool, int, float, str or list)."""
+        return type(self.default)
+
+    def range_text(self) -> str:
+        """Human-readable allowed range, used in every error message."""
+        if self.choices:
+            return "one of " + ", ".join(self.choices)
+        if self.kind is bool:
+            return "true or false"
+        lo = "-inf" if self.low is None else f"{self.low:g}"
+        hi = "inf" if self.high is None else f"{self.high:g}"
+        left = "(" if (self.low is None or self.low_open) else "["
+        right = ")" if self.high is None else "]"
+        what = "finite numbers" if self.kind is not list else "lists of finite numbers"
+        return f"{what} in {left}{lo}, {hi}{right}" + (f" {self.unit}" if self.unit else "")
+
+
+_SIGMA1_DEFAULT = math.sqrt(1.0e3 * 2.0e-4)  # sqrt(sigma0 * J) at the default plant: damping ratio 0.5
+
+_POS = {"low": 0.0, "low_open": True}
+_NONNEG = {"low": 0.0}
+
+SCHEMA: tuple[ParamSpec, ...] = (
+    # --- drive (eq. 4): the real DC drive and, through nominal.*, the controller's view of it
+    ParamSpec("drive.R_A", 2.0, "ohm", "armature resistance R_A (eq. 4)", **_POS),
+    ParamSpec("drive.L_A", 4.0e-3, "H", "armature inductance L_A (eq. 4)", **_POS),
+    ParamSpec("drive.K_phi", 0.1, "N*m/A", "torque and back-EMF constant K_phi (eq. 4)", **_POS),
+    ParamSpec("drive.J", 2.0e-4, "kg*m^2", "rotor plus load inertia J (eq. 4)", **_POS),
+    ParamSpec("drive.voltage_limit", 24.0, "V", "power stage voltage limit |u_A|", **_POS),
+    ParamSpec("drive.current_limit", 5.0, "A", "current limitation |i_A| (paper, conclusions)", **_POS),
+    ParamSpec("drive.external_torque", 0.0, "N*m", "constant external load torque added to friction"),
+    ParamSpec(
+        "drive.substeps", 10, "", "plant sub-steps per control period (LuGre bristle stiffness)",
+        low=1, high=1000, read_only=True,
+    ),
+    # --- friction (eqs. 1-3): LuGre model of the real drive
+    ParamSpec("friction.enabled", True, "", "LuGre friction on the real drive (false: drive == no-load model)"),
+    ParamSpec("friction.sigma0", 1.0e3, "N*m/rad", "bristle stiffness sigma0 (eqs. 1-2)", **_POS),
+    ParamSpec("friction.sigma1", _SIGMA1_DEFAULT, "N*m*s/rad", "bristle damping sigma1 (eq. 2)", **_NONNEG),
+    ParamSpec("friction.alpha2", 5.0e-4, "N*m*s/rad", "viscous friction alpha2 (eq. 2)", **_NONNEG),
+    ParamSpec("friction.Fc", 0.02, "N*m", "Coulomb friction torque F_C (eq. 3)", **_POS),
+    ParamSpec("friction.Fs", 0.03, "N*m", "static friction torque F_S >= F_C (eq. 3)", **_POS),
+    ParamSpec("friction.vs", 0.1, "rad/s", "Stribeck velocity v_s (eq. 3; paper: 0.1 rad/s)", **_POS),
+    # --- nominal: the controller's and no-load model's view of the drive, as factors of drive.*
+    ParamSpec("nominal.R_A_factor", 1.0, "", "controller's R_A = factor * drive.R_A", **_POS),
+    ParamSpec("nominal.L_A_factor", 1.0, "", "controller's L_A = factor * drive.L_A", **_POS),
+    ParamSpec("nominal.K_phi_factor", 1.0, "", "controller's K_phi = factor * drive.K_phi", **_POS),
+    ParamSpec("nominal.J_factor", 1.0, "", "controller's J = factor * drive.J", **_POS),
+    # --- control (eqs. 6, 7, 11)
+    ParamSpec("control.rate_hz", 1000.0, "Hz", "control and sampling rate", low=1.0, high=100000.0, read_only=True),
+    ParamSpec("control.T_F", 1.0e-3, "s", "time constant T_F of the filter H_R (eq. 6)", **_POS),
+    ParamSpec("control.wc_ratio", 3.0, "", "omega_c / omega_N of the causal inverse (eq. 7)", low=1.0, high=100.0),
+    ParamSpec(
+        "control.Kp_schedule", "paper", "",
+        "P gain source: paper (Kp*x_d = Kp_xd, eq. 11), table (log-log look-up), fixed (control.Kp)",
+        choices=("paper", "table", "fixed"),
+    ),
+    ParamSpec("control.Kp", 10.0, "V/rad", "fixed P gain (Kp_schedule = fixed)", **_POS),
+    ParamSpec("control.Kp_xd", 0.1, "V", "product Kp * x_d of eq. 11 (paper: 0.1 to 1)", **_POS),
+    ParamSpec("control.Kp_table_xd", [1.0e-4, 1.0], "rad", "look-up table: reference scales x_d", **_POS),
+    ParamSpec("control.Kp_table_gain", [16.0, 1.0], "V/rad", "look-up table: P gains at those scales", **_POS),
+    ParamSpec(
+        "control.stability_policy", "clamp", "",
+        "scheduled gain beyond the margins: clamp it to the limit or refuse to start",
+        choices=("clamp", "refuse"),
+    ),
+    ParamSpec("control.min_gain_margin_db", 6.0, "dB", "required gain margin of the no-load loop", low=0.0, high=60.0),
+    ParamSpec("control.min_phase_margin_deg", 30.0, "deg", "required phase margin of the no-load loop", low=0.0, high=90.0),
+    ParamSpec("control.integral_wi", 10.0, "rad/s", "integral corner omega_i of the PI baseline", **_POS),
+    # --- compensation (eqs. 9-10) and baselines
+    ParamSpec(
+        "compensation.mode", "inverse_model", "",
+        "friction compensation: none, inverse_model, model_following (eqs. 9-10); baselines integral, lugre_feedforward",
+        choices=("none", "inverse_model", "model_following", "integral", "lugre_feedforward"),
+    ),
+    ParamSpec("compensation.tau_q", 1.0e-3, "s", "time constant of the 2nd-order Q filter 1/(tau_q s + 1)^2 on measured signals", **_POS),
+    ParamSpec("compensation.gain", 1.0, "", "factor on u_comp (1 = the paper's eq. 10)", low=0.0, high=2.0),
+    ParamSpec("compensation.lugre_factor", 1.0, "", "lugre_feedforward: model's Fc, Fs, alpha2 = factor * plant's", **_POS),
+    # --- reference trajectory
+    ParamSpec(
+        "reference.name", "paper", "",
+        "trajectory: paper (Figs. 2-3 worst case), sine, trapezoid, steps",
+        choices=("paper", "sine", "trapezoid", "steps"),
+    ),
+    ParamSpec("reference.amplitude", 1.0e-2, "rad", "amplitude A (paper: 1e-2 rad)", **_POS),
+    ParamSpec("reference.frequency", 0.0, "Hz", "frequency; 0 = the paper's vs / (10 * 2 pi * 1e-2 rad)", **_NONNEG),
+    ParamSpec("reference.periods", 2.0, "", "number of periods", **_POS),
+    ParamSpec("reference.duration", 0.0, "s", "run length; 0 = periods / frequency", **_NONNEG),
+    # --- analysis thresholds
+    ParamSpec("analysis.stuck_velocity", 1.0e-4, "rad/s", "|omega| below this while the reference moves counts as stuck", **_POS),
+)
+
+SPECS: dict[str, ParamSpec] = {spec.key: spec for spec in SCHEMA}
+
+
+def defaults() -> dict[str, Value]:
+    """Return a fresh dict of every key's default value."""
+    return {spec.key: (list(spec.default) if isinstance(spec.default, list) else spec.default) for spec in SCHEMA}
+
+
+def suggest(key: str, known: Iterable[str] | None = None) -> str:
+    """Return ' (did you mean X?)' for the nearest known key, or ''."""
+    names = list(SPECS) if known is None else list(known)
+    match = difflib.get_close_matches(key, names, n=1, cutoff=0.5)
+    return f" (did you mean {match[0]}?)" if match else ""
+
+
+def spec_for(key: str) -> ParamSpec:
+    """Look up a key; an unknown key raises ConfigError naming it and the nearest valid key."""
+    try:
+        return SPECS[key]
+    except KeyError:
+        msg = f"unknown parameter {key!r}{suggest(key)}"
+        raise ConfigError(msg) from None
+
+
+def _check_number(spec: ParamSpec, value: float) -> None:
+    if not math.isfinite(value):
+        msg = f"{spec.key} = {value!r} is not allowed: expected {spec.range_text()}"
+        raise ConfigError(msg)
+    below = spec.low is not None and (value <= spec.low if spec.low_open else value < spec.low)
+    above = spec.high is not None and value > spec.high
+    if below or above:
+        msg = f"{spec.key} = {value!r} is out of range: expected {spec.range_text()}"
+        raise ConfigError(msg)
+
+
+def validate_value(key: str, value: Any) -> Value:
+    """Check one value against its spec and return it in the parameter's type.
+
+    Strings are parsed (``"2.5"``, ``"false"``, ``"[1, 2]"``) so CLI text and YAML values share
+    this path. Raises ConfigError naming the key, the value and the allowed range.
+    """
+    spec = spec_for(key)
+    kind = spec.kind
+    bad = f"{key} = {value!r} has the wrong type: expected {spec.range_text()}"
+    if kind is bool:
+        if isinstance(value, bool):
+            return value
+        if isinstance(value, str) and value.strip().lower() in ("true", "false", "1", "0", "yes", "no"):
+            return value.strip().lower() in ("true", "1", "yes")
+        raise ConfigError(bad)
+    if kind is str:
+        if not isinstance(value, str) or (spec.choices and value not in spec.choices):
+            msg = f"{key} = {value!r} is not allowed: expected {spec.range_text()}{suggest(str(value), spec.choices)}"
+            raise ConfigError(msg)
+        return value
+    if kind is list:
+        if isinstance(value, str):
+            text = value.strip().strip("[]")
+            try:
+                value = [float(part) for part in text.split(",") if part.strip()]
+            except ValueError:
+                raise ConfigError(bad) from None
+        if not isinstance(value, (list, tuple)) or not value or isinstance(value, str):
+            raise ConfigError(bad)
+        out: list[float] = []
+        for item in value:
+            if isinstance(item, bool) or not isinstance(item, (int, float)):
+                raise ConfigError(bad)
+            _check_number(spec, float(item))
+            out.append(float(item))
+        return out
+    # int or float
+    number: float
+    if isinstance(value, bool):
+        raise ConfigError(bad)
+    if isinstance(value, str):
+        try:
+            number = float(value)
+        except ValueError:
+            raise ConfigError(bad) from None
+    elif isinstance(value, (int, float)):
+        number = float(value)
+    else:
+        raise ConfigError(bad)
+    _check_number(spec, number)
+    if kind is int:
+        if number != int(number):
+            raise ConfigError(bad)
+        return int(number)
+    return number
+
+
+def flatten(tree: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
+    """Flatten nested mappings into dotted keys (``{'drive': {'R_A': 2}}`` -> ``{'drive.R_A': 2}``)."""
+    flat: dict[str, Any] = {}
+    for name, item in tree.items():
+        key = f"{prefix}{name}"
+        if isinstance(item, Mapping):
+            flat.update(flatten(item, key + "."))
+        else:
+            flat[key] = item
+    return flat
+
+
+def _extract_ros_parameters(data: Mapping[str, Any], node_name: str | None) -> dict[str, Any]:
+    """Merge ``/**`` and per-node ``ros__parameters`` sections of a ROS parameter file."""
+    merged: dict[str, Any] = {}
+    sections = ["/**"] + ([node_name, "/" + node_name] if node_name else [])
+    for section in sections:
+        body = data.get(section)
+        if isinstance(body, Mapping) and isinstance(body.get("ros__parameters"), Mapping):
+            merged.update(flatten(body["ros__parameters"]))
+    return merged
+
+
+def load_config_file(path: str | Path, node_name: str | None = None) -> dict[str, Value]:
+    """Read a YAML file in ROS parameter-file form (or plain nested form) and validate it.
+
+    Only keys of the schema are returned. Per-node sections other than ``/**`` may hold node-only
+    parameters (timing, recorder output); those are ignored here unless ``node_name`` selects
+    them, in which case their unknown keys are left for the node to check.
+
+    Raises:
+        ConfigError: missing or unreadable file, invalid YAML, unknown key, bad value. The
+            message names the file, the key, the value and the allowed range.
+    """
+    import yaml  # local: only file loading needs PyYAML
+
+    file = Path(path)
+    try:
+        text = file.read_text(encoding="utf-8")
+    except OSError as exc:
+        msg = f"{file}: cannot read config file: {exc.strerror or exc}"
+        raise ConfigError(msg) from None
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f" at line {mark.line + 1}" if mark is not None else ""
+        msg = f"{file}: invalid YAML{where}: {getattr(exc, 'problem', exc)}"
+        raise ConfigError(msg) from None
+    if data is None:
+        return {}
+    if not isinstance(data, Mapping):
+        msg = f"{file}: expected a mapping of parameters at the top level"
+        raise ConfigError(msg)
+    is_ros = any(isinstance(v, Mapping) and "ros__parameters" in v for v in data.values())
+    if is_ros:
+        shared = _extract_ros_parameters({"/**": data.get("/**", {})}, None)
+        node_only = _extract_ros_parameters(data, node_name) if node_name else {}
+        raw = {**shared, **{k: v for k, v in node_only.items() if k in SPECS}}
+    else:
+        raw = flatten(data)
+    out: dict[str, Value] = {}
+    for key, value in raw.items():
+        try:
+            out[key] = validate_value(key, value)
+        except ConfigError as exc:
+            msg = f"{file}: {exc}"
+            raise ConfigError(msg) from None
+    return out
+
+
+def parse_set(items: Iterable[str]) -> dict[str, Value]:
+    """Parse ``key=value`` strings from ``--set`` into validated values."""
+    out: dict[str, Value] = {}
+    for item in items:
+        key, sep, text = item.partition("=")
+        if not sep:
+            msg = f"--set {item!r}: expected key=value"
+            raise ConfigError(msg)
+        key = key.strip()
+        out[key] = validate_value(key, text.strip())
+    return out
+
+
+def resolve(overrides: Mapping[str, Value] | None = None) -> dict[str, Value]:
+    """Return the defaults updated with validated overrides."""
+    values = defaults()
+    for key, value in (overrides or {}).items():
+        values[key] = validate_value(key, value)
+    return values

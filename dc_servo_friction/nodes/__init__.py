@@ -1,0 +1,1 @@
+"""Thin rclpy adapters over the numerical core, one executable per node."""
