@@ -1,0 +1,45 @@
+"""The topic contract between the nodes, the recorder and the analysis tools (no rclpy import).
+
+Every topic carries messages stamped with the sample time t_k they belong to. JointState topics
+name one joint, :data:`JOINT_NAME`. Names are relative, so ``--ros-args -r __ns:=/axis1`` runs a
+second axis.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+#: The one joint every JointState of the contract names.
+JOINT_NAME = "motor"
+
+
+@dataclass(frozen=True)
+class Topic:
+    """One topic of the contract.
+
+    Attributes:
+        name: Relative topic name.
+        type: ROS 2 message type, ``pkg/msg/Name``.
+        content: What the fields mean, with units.
+    """
+
+    name: str
+    type: str
+    content: str
+
+
+JOINT_STATE = "sensor_msgs/msg/JointState"
+
+TOPICS: tuple[Topic, ...] = (
+    Topic("reference", JOINT_STATE, "position = theta_ref [rad], velocity = omega_ref [rad/s]"),
+    Topic("drive/state", JOINT_STATE, "measured theta [rad], omega [rad/s], effort = armature current i_A [A]"),
+    Topic("drive/command", JOINT_STATE, "effort = armature voltage u_A [V]; stamp = the sample it answers"),
+    Topic("drive/friction", JOINT_STATE, "effort = simulated LuGre friction torque F [N*m], mean over the period from the stamp"),
+    Topic("model/state", JOINT_STATE, "no-load model theta_0 [rad], omega_0 [rad/s], effort = i_A0 [A]"),
+    Topic("model/command", JOINT_STATE, "effort = u_A0 [V], the no-load model's command"),
+    Topic("controller/compensation", JOINT_STATE, "effort = u_comp [V]; position = tracking error [rad]"),
+    Topic("diagnostics", "diagnostic_msgs/msg/DiagnosticArray", "per node, 1 Hz: rate, jitter, misses, latency, stale, rejected"),
+    Topic("clock", "rosgraph_msgs/msg/Clock", "simulation time in lock-step mode"),
+)
+
+TOPIC_BY_NAME: dict[str, Topic] = {t.name: t for t in TOPICS}

@@ -1,0 +1,34 @@
+"""Network hygiene for every ROS process we start (no rclpy import).
+
+DDS traffic never leaves loopback: ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``, and each run gets a
+``ROS_DOMAIN_ID`` of its own unless one is already set (then it is kept).
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Mapping
+
+#: Domain ids we choose from (Fast DDS ports stay valid up to 232; 0 is the shared default).
+DOMAIN_RANGE = range(1, 101)
+
+
+def pick_domain_id(salt: int = 0) -> int:
+    """Return a domain id derived from this process id (and ``salt``), in :data:`DOMAIN_RANGE`."""
+    span = len(DOMAIN_RANGE)
+    return DOMAIN_RANGE.start + (os.getpid() * 7 + salt) % span
+
+
+def ros_env(base: Mapping[str, str] | None = None, domain_id: int | None = None) -> dict[str, str]:
+    """Return a copy of ``base`` (default: os.environ) that keeps DDS on loopback in its own domain.
+
+    An already set ``ROS_AUTOMATIC_DISCOVERY_RANGE`` or ``ROS_DOMAIN_ID`` is kept; ``domain_id``
+    forces one.
+    """
+    env = dict(os.environ if base is None else base)
+    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    if domain_id is not None:
+        env["ROS_DOMAIN_ID"] = str(domain_id)
+    elif not env.get("ROS_DOMAIN_ID"):
+        env["ROS_DOMAIN_ID"] = str(pick_domain_id())
+    return env
