@@ -19,14 +19,22 @@ def pick_domain_id(salt: int = 0) -> int:
     return DOMAIN_RANGE.start + (os.getpid() * 7 + salt) % span
 
 
-def ros_env(base: Mapping[str, str] | None = None, domain_id: int | None = None) -> dict[str, str]:
+def ros_env(
+    base: Mapping[str, str] | None = None,
+    domain_id: int | None = None,
+    force_localhost: bool = False,
+) -> dict[str, str]:
     """Return a copy of ``base`` (default: os.environ) that keeps DDS on loopback in its own domain.
 
-    An already set ``ROS_AUTOMATIC_DISCOVERY_RANGE`` or ``ROS_DOMAIN_ID`` is kept; ``domain_id``
-    forces one.
+    An already set ``ROS_DOMAIN_ID`` is kept unless ``domain_id`` forces one. An already set
+    ``ROS_AUTOMATIC_DISCOVERY_RANGE`` is kept unless ``force_localhost`` (tests, benchmarks and
+    `make demo` force it).
     """
     env = dict(os.environ if base is None else base)
-    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    if force_localhost:
+        env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    else:
+        env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     if domain_id is not None:
         env["ROS_DOMAIN_ID"] = str(domain_id)
     elif not env.get("ROS_DOMAIN_ID"):
