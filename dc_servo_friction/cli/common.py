@@ -26,12 +26,17 @@ def add_config_options(parser: argparse.ArgumentParser) -> None:
     """Add --config, --set, --reference, --compensation and --duration."""
     parser.add_argument("--config", metavar="FILE", help="YAML parameter file (ROS params-file or nested form)")
     parser.add_argument(
-        "--set", metavar="KEY=VALUE", action="append", default=[], dest="sets",
+        "--set",
+        metavar="KEY=VALUE",
+        action="append",
+        default=[],
+        dest="sets",
         help="override one parameter by its dotted key, e.g. drive.R_A=2.5 (repeatable)",
     )
     parser.add_argument("--reference", metavar="NAME", help="reference.name: paper, sine, trapezoid, steps")
     parser.add_argument(
-        "--compensation", metavar="MODE",
+        "--compensation",
+        metavar="MODE",
         help="compensation.mode: none, inverse_model, model_following, integral, lugre_feedforward",
     )
     parser.add_argument("--duration", metavar="S", type=float, help="reference.duration [s]")

@@ -26,9 +26,14 @@ from dc_servo_friction.core.schema import ConfigError
 def add_parser(parser: argparse.ArgumentParser) -> None:
     """Register the options of `dc-servo simulate`."""
     add_config_options(parser)
-    parser.epilog = "--reference scales runs the paper shape at amplitudes " + ", ".join(f"{a:g}" for a in SCALES) + " rad."
+    parser.epilog = (
+        "--reference scales runs the paper shape at amplitudes " + ", ".join(f"{a:g}" for a in SCALES) + " rad."
+    )
     parser.add_argument(
-        "--compare", nargs="?", const=",".join(MODES), metavar="MODES",
+        "--compare",
+        nargs="?",
+        const=",".join(MODES),
+        metavar="MODES",
         help="run several compensation modes (comma list; default all) on the same reference, one table",
     )
     parser.add_argument("--out", metavar="DIR", help="write one bag per run into DIR (refused if a bag exists)")
@@ -63,7 +68,10 @@ def _table(rows: list[dict[str, object]]) -> str:
     for r in rows:
         if r["mode"] == "none":
             base[(r["reference"], r["amplitude_rad"])] = float(r["rms_error_rad"])  # type: ignore[arg-type]
-    head = f"{'reference':<14} {'A [rad]':>8} {'mode':<18} {'Kp [V/rad]':>10} {'RMS e [rad]':>12} {'max e [rad]':>12} {'vs none':>8} {'stuck':>6} {'sat':>6} {'RTF':>7}"
+    head = (
+        f"{'reference':<14} {'A [rad]':>8} {'mode':<18} {'Kp [V/rad]':>10} {'RMS e [rad]':>12} "
+        f"{'max e [rad]':>12} {'vs none':>8} {'stuck':>6} {'sat':>6} {'RTF':>7}"
+    )
     lines = [head, "-" * len(head)]
     for r in rows:
         ref = base.get((r["reference"], r["amplitude_rad"]))
@@ -124,7 +132,11 @@ def run(args: argparse.Namespace) -> int:
                 write_result_bag(result, bag_path, storage=args.storage)
                 row["bag"] = str(bag_path)
             rows.append(row)
-    print(f"gain schedule: {rows[0]['kp_v_per_rad']:.4g} V/rad at x_d = {amplitudes[0]:g} rad" if len(amplitudes) == 1 else "")
+    print(
+        f"gain schedule: {rows[0]['kp_v_per_rad']:.4g} V/rad at x_d = {amplitudes[0]:g} rad"
+        if len(amplitudes) == 1
+        else ""
+    )
     print(_table(rows))
     if out_dir is not None:
         print(f"bags written to {out_dir}/")

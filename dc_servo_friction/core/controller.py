@@ -16,8 +16,15 @@ Compensation modes (``compensation.mode``):
 
   i.e. a voltage-domain disturbance observer; Q(s) = 1/(tau_q s + 1)^2 makes every derivative
   proper (:class:`~dc_servo_friction.core.filters.QFilter`).
+  With ``u_hat_source = command``, u_hat_A is the voltage commanded over the period that ended at
+  the sample (u_{k-2} under the one-period delay) instead of eq. 9 on the measured current: eq. 9
+  on the true drive reconstructs exactly that voltage, but with a wrong R_A the measured form
+  closes a positive loop of DC gain R_A,nominal / R_A around the command (see README).
 * ``model_following``: eqs. 9-10 with (i_A0, omega_0) from the no-load model that runs the same
   loop on the same reference (Fig. 1, upper half), both voltages through the same Q filter.
+  Since u_hat_A reconstructs the applied voltage, this closes an integrator on u_ctrl - u_A0,
+  i.e. integral action of gain about 1/(2 tau) on theta_0 - theta; with the inverse_model's fast
+  Q it is unstable, so it has its own ``tau_q_model_following`` (default 50 ms, stable).
   Without a model sample (model lost) u_comp fades to 0 with time constant ``FALLBACK_TAU_S``,
   so the voltage never jumps by more than |u_comp| dt / FALLBACK_TAU_S per period.
 * ``integral``: PI baseline, Kp (1 + omega_i / s) before the filter, with conditional integration
@@ -31,7 +38,8 @@ Eq. 9 is :func:`armature_voltage`; every mode and the no-load model use that one
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import replace
+from typing import NamedTuple
 
 from dc_servo_friction.core.filters import DiscreteTF, QFilter, tustin_tf
 from dc_servo_friction.core.lugre import LuGreObserver
@@ -48,8 +56,7 @@ def armature_voltage(drive: DriveParams, current: float, current_rate: float, om
     return drive.R_A * current + drive.L_A * current_rate + drive.K_phi * omega
 
 
-@dataclass(frozen=True)
-class ControlOutput:
+class ControlOutput(NamedTuple):
     """One controller output.
 
     Attributes:
@@ -97,9 +104,12 @@ class PositionController:
         num, den = controller_tf(self.drive, config.control)
         b, a = tustin_tf(num, den, self.dt_s)
         self._c = DiscreteTF(b, a)
-        tau_q = config.compensation.tau_q
+        comp = config.compensation
+        tau_q = comp.tau_q_model_following if mode == "model_following" else comp.tau_q
         self._q_current = QFilter(tau_q, self.dt_s)
         self._q_omega = QFilter(tau_q, self.dt_s)
+        self._q_command = QFilter(tau_q, self.dt_s)
+        self._command_source = config.compensation.u_hat_source == "command"
         self._fade = math.exp(-self.dt_s / FALLBACK_TAU_S)
         lf = config.compensation.lugre_factor
         fr = config.friction
@@ -112,12 +122,15 @@ class PositionController:
         self._c.reset()
         self._q_current.reset()
         self._q_omega.reset()
+        self._q_command.reset()
         self._lugre.reset()
         self._integral = 0.0
         self._u_comp = 0.0
+        self._u_prev1 = 0.0  # u_{k-1}: applied over [t_k, t_k+1]
+        self._u_prev2 = 0.0  # u_{k-2}: applied over [t_k-1, t_k], the period that ended at sample k
         self._last_saturation = 0.0
 
-    def step(
+    def step(  # noqa: PLR0917 - one positional float per measured signal, called at 1 kHz
         self,
         reference: float,
         theta: float,
@@ -152,7 +165,10 @@ class PositionController:
             qi, dqi, _ = self._q_current.update(current)
             qw, dqw, ddqw = self._q_omega.update(omega)
             k = d.J / d.K_phi
-            u_hat = armature_voltage(d, qi, dqi, qw)
+            if self._command_source:
+                u_hat = self._q_command.update(self._u_prev2)[0]
+            else:
+                u_hat = armature_voltage(d, qi, dqi, qw)
             u_a0 = armature_voltage(d, k * dqw, k * ddqw, qw)
             u_comp = self.comp_gain * (u_hat - u_a0)
         elif mode == "model_following":
@@ -180,4 +196,5 @@ class PositionController:
         elif u < -lim:
             u, saturated = -lim, True
         self._last_saturation = 0.0 if not saturated else math.copysign(1.0, u)
+        self._u_prev2, self._u_prev1 = self._u_prev1, u
         return ControlOutput(u, u_ctrl, u_comp, error, saturated, fallback)

@@ -17,12 +17,14 @@ Integration (per control period, voltage held by a zero-order hold, ``substeps``
   (sqrt(sigma0/J) = 2236 rad/s presliding resonance at the defaults: 10 sub-steps of 0.1 ms).
 * Voltage limit: |u_A| is clamped before it is applied. Current limit: the power stage holds
   |i_A| <= current_limit (ideal current limiter), checked after every sub-step.
+* Without friction the drive is linear and its one-step propagation is exact, so it takes a single
+  step per period (the current limit is then checked once per period).
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from scipy.linalg import expm
@@ -31,8 +33,7 @@ from dc_servo_friction.core.lugre import bristle_step, stribeck
 from dc_servo_friction.core.params import DriveParams, FrictionParams
 
 
-@dataclass(frozen=True)
-class DriveSample:
+class DriveSample(NamedTuple):
     """What the drive's transducers give at a sample instant.
 
     Attributes:
@@ -89,17 +90,19 @@ class DcDrive:
         if n < 1:
             msg = f"substeps = {n!r} is out of range: expected an integer >= 1"
             raise ValueError(msg)
+        if not friction.enabled:
+            n = 1  # the linear drive is exact in one step; sub-steps would only repeat it
         self.drive = drive
         self.friction = friction
         self.dt_s = dt_s
         self.substeps = n
         self.h = dt_s / n
         damping = friction.alpha2 + friction.sigma1 if friction.enabled else 0.0
-        (
-            (_, self._p01, self._p02, self._gu0, self._gt0),
-            (_, self._p11, self._p12, self._gu1, self._gt1),
-            (_, self._p21, self._p22, self._gu2, self._gt2),
-        ) = ((r[0], r[1], r[2], r[3], r[4]) for r in discretize_linear(drive, damping, self.h))
+        r0, r1, r2 = discretize_linear(drive, damping, self.h)
+        # theta does not feed back, so column 0 of Phi is (1, 0, 0) and is not stored.
+        self._p01, self._p02, self._gu0, self._gt0 = r0[1], r0[2], r0[3], r0[4]
+        self._p11, self._p12, self._gu1, self._gt1 = r1[1], r1[2], r1[3], r1[4]
+        self._p21, self._p22, self._gu2, self._gt2 = r2[1], r2[2], r2[3], r2[4]
         self.theta = 0.0
         self.omega = 0.0
         self.current = 0.0
@@ -148,11 +151,11 @@ class DcDrive:
         if fp.enabled:
             sigma0, sigma1, alpha2 = fp.sigma0, fp.sigma1, fp.alpha2
             for _ in range(self.substeps):
-                br = bristle_step(z, w, h, sigma0, stribeck(w, fp))
+                z, z_mean, zdot_mean = bristle_step(z, w, h, sigma0, stribeck(w, fp))
                 # sigma1*omega and alpha2*omega are in the exact linear part; the rest is held.
-                t_load = sigma0 * br.z_mean + sigma1 * (br.zdot_mean - w) + t_ext
-                f_sum += sigma0 * br.z_mean + sigma1 * br.zdot_mean + alpha2 * w
-                z = br.z
+                f_bristle = sigma0 * z_mean + sigma1 * zdot_mean
+                t_load = f_bristle - sigma1 * w + t_ext
+                f_sum += f_bristle + alpha2 * w
                 th, w, i = (
                     th + p01 * w + p02 * i + gu0 * u + gt0 * t_load,
                     p11 * w + p12 * i + gu1 * u + gt1 * t_load,

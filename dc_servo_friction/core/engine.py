@@ -49,6 +49,24 @@ SIGNALS: dict[str, str] = {
 }
 
 
+#: Order of the per-sample row the loop records (the other signals come from the trajectory).
+_ROW = (
+    "theta",
+    "omega",
+    "current",
+    "voltage",
+    "u_ctrl",
+    "u_comp",
+    "error",
+    "model_theta",
+    "model_omega",
+    "model_current",
+    "model_voltage",
+    "friction_torque",
+    "saturated",
+)
+
+
 @dataclass
 class RunResult:
     """Signals of one run (arrays of equal length, units in :data:`SIGNALS`) and its context."""
@@ -101,12 +119,8 @@ def simulate(
     uses_model = ctrl.mode == "model_following"
     n = len(traj)
     refs = traj.position.tolist()
-    cols: dict[str, list[float]] = {name: [] for name in SIGNALS if name not in ("t", "reference", "reference_velocity")}
-    (th_l, w_l, i_l, u_l, uc_l, ucomp_l, e_l, mth_l, mw_l, mi_l, mu_l, f_l, sat_l) = (
-        cols["theta"], cols["omega"], cols["current"], cols["voltage"], cols["u_ctrl"], cols["u_comp"],
-        cols["error"], cols["model_theta"], cols["model_omega"], cols["model_current"], cols["model_voltage"],
-        cols["friction_torque"], cols["saturated"],
-    )
+    rows: list[tuple[float, ...]] = []
+    append = rows.append
     pending = 0.0
     every = max(1, n // 10)
     start = time.perf_counter()
@@ -115,30 +129,33 @@ def simulate(
         m = model.step(r)
         ms = m.state
         th, w, i = drive.theta, drive.omega, drive.current
-        if uses_model:
-            out = ctrl.step(r, th, w, i, ms.omega, ms.current)
-        else:
-            out = ctrl.step(r, th, w, i)
+        out = ctrl.step(r, th, w, i, ms.omega, ms.current) if uses_model else ctrl.step(r, th, w, i)
         drive.step(pending)
         pending = out.voltage
-        th_l.append(th)
-        w_l.append(w)
-        i_l.append(i)
-        u_l.append(out.voltage)
-        uc_l.append(out.u_ctrl)
-        ucomp_l.append(out.u_comp)
-        e_l.append(out.error)
-        mth_l.append(ms.theta)
-        mw_l.append(ms.omega)
-        mi_l.append(ms.current)
-        mu_l.append(m.voltage)
         # Friction and saturation of the period that ends at sample k+1 are reported at sample k.
-        f_l.append(drive.friction_torque)
-        sat_l.append(1.0 if (out.saturated or drive.voltage_saturated or drive.current_saturated) else 0.0)
+        sat = out.saturated or drive.voltage_saturated or drive.current_saturated
+        append(
+            (
+                th,
+                w,
+                i,
+                out.voltage,
+                out.u_ctrl,
+                out.u_comp,
+                out.error,
+                ms.theta,
+                ms.omega,
+                ms.current,
+                m.voltage,
+                drive.friction_torque,
+                1.0 if sat else 0.0,
+            )
+        )
         if progress is not None and (k + 1) % every == 0:
             progress((k + 1) / n)
     wall = time.perf_counter() - start
-    signals = {name: np.asarray(values, dtype=float) for name, values in cols.items()}
+    table = np.asarray(rows, dtype=float).reshape(n, len(_ROW))
+    signals = {name: table[:, j].copy() for j, name in enumerate(_ROW)}
     signals["t"] = traj.t.copy()
     signals["reference"] = traj.position.copy()
     signals["reference_velocity"] = traj.velocity.copy()

@@ -56,6 +56,12 @@ class DiscreteTF:
     def update(self, x: float) -> float:
         """Filter one sample."""
         b, a, s = self.b, self.a, self.state
+        if len(s) == 3:  # the controller's H_R * H_inv: unrolled, it runs twice per period
+            y = b[0] * x + s[0]
+            s[0] = s[1] + b[1] * x - a[1] * y
+            s[1] = s[2] + b[2] * x - a[2] * y
+            s[2] = b[3] * x - a[3] * y
+            return y
         y = b[0] * x + (s[0] if s else 0.0)
         n = len(s)
         for k in range(n - 1):

@@ -13,15 +13,17 @@ the only implementation of eqs. 1-3; the plant and the model-based baseline both
 from __future__ import annotations
 
 import math
-from typing import NamedTuple
 
 from dc_servo_friction.core.params import FrictionParams
+
+_expm1 = math.expm1
+_exp = math.exp
 
 
 def stribeck(v: float, p: FrictionParams) -> float:
     """Return g(v) [N*m] of eq. 3 for velocity v [rad/s]."""
     r = v / p.vs
-    return p.Fc + (p.Fs - p.Fc) * math.exp(-r * r)
+    return p.Fc + (p.Fs - p.Fc) * _exp(-r * r)
 
 
 def steady_state_friction(v: float, p: FrictionParams) -> float:
@@ -31,37 +33,25 @@ def steady_state_friction(v: float, p: FrictionParams) -> float:
     return math.copysign(stribeck(v, p), v) + p.alpha2 * v
 
 
-class BristleStep(NamedTuple):
-    """Result of one exact bristle step.
-
-    Attributes:
-        z: Bristle deflection at the end of the step [rad].
-        z_mean: Mean deflection over the step [rad].
-        zdot_mean: Mean dz/dt over the step, (z_end - z_start) / h [rad/s].
-    """
-
-    z: float
-    z_mean: float
-    zdot_mean: float
-
-
-def bristle_step(z0: float, v: float, h: float, sigma0: float, g: float) -> BristleStep:
+def bristle_step(z0: float, v: float, h: float, sigma0: float, g: float) -> tuple[float, float, float]:
     """Advance eq. 1 exactly over h [s] with velocity v [rad/s] and g = g(v) [N*m] held.
 
     With a = sigma0 |v| / g, eq. 1 reads dz/dt = v - a z, whose solution relaxes to
     z_ss = sgn(v) g / sigma0 with rate a. ``expm1`` keeps the small-a (sticking) limit exact:
     z -> z0 + v h.
+
+    Returns:
+        (z at the end [rad], mean z over the step [rad], mean dz/dt = (z_end - z0) / h [rad/s]).
+        A plain tuple: this runs ten times per control period.
     """
     a_h = sigma0 * abs(v) / g * h
     if a_h < 1.0e-9:
         # Pure presliding: dz/dt = v to first order in a_h.
-        z1 = z0 + v * h
-        return BristleStep(z1, z0 + 0.5 * v * h, v)
-    z_ss = math.copysign(g / sigma0, v)
-    frac = -math.expm1(-a_h)  # 1 - exp(-a h)
-    z1 = z0 + (z_ss - z0) * frac
-    z_mean = z0 + (z_ss - z0) * (1.0 - frac / a_h)
-    return BristleStep(z1, z_mean, (z1 - z0) / h)
+        return z0 + v * h, z0 + 0.5 * v * h, v
+    z_ss = g / sigma0 if v > 0.0 else -g / sigma0
+    dz = (z_ss - z0) * -_expm1(-a_h)  # (z_ss - z0) (1 - exp(-a h))
+    # mean of z_ss + (z0 - z_ss) exp(-a t) over [0, h]
+    return z0 + dz, z_ss - dz / a_h, dz / h
 
 
 def friction_force(z: float, zdot: float, v: float, p: FrictionParams) -> float:
@@ -88,6 +78,5 @@ class LuGreObserver:
     def update(self, v: float) -> float:
         """Advance one period with velocity v [rad/s] held; return the mean friction over it [N*m]."""
         p = self.params
-        step = bristle_step(self.z, v, self.dt_s, p.sigma0, stribeck(v, p))
-        self.z = step.z
-        return friction_force(step.z_mean, step.zdot_mean, v, p)
+        self.z, z_mean, zdot_mean = bristle_step(self.z, v, self.dt_s, p.sigma0, stribeck(v, p))
+        return friction_force(z_mean, zdot_mean, v, p)

@@ -1,5 +1,6 @@
-"""The no-load reference loop of Fig. 1 (upper half): the same drive with T_load = 0 (eqs. 5, 8)
-under the same P / H_R / H_inv controller on the same reference.
+"""The no-load reference loop of Fig. 1 (upper half), eqs. 5 and 8.
+
+The same drive with T_load = 0 under the same P / H_R / H_inv controller on the same reference.
 
 Its states (theta_0, omega_0, i_A0) feed the ``model_following`` compensation and the
 "deviation from the no-load model" metric. It uses the controller's (nominal) view of the drive
@@ -8,15 +9,15 @@ and the same one-period computation delay as the real loop.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import replace
+from typing import NamedTuple
 
 from dc_servo_friction.core.controller import PositionController
 from dc_servo_friction.core.drive import DcDrive, DriveSample
 from dc_servo_friction.core.params import Config
 
 
-@dataclass(frozen=True)
-class ModelStep:
+class ModelStep(NamedTuple):
     """One sample of the no-load loop.
 
     Attributes:

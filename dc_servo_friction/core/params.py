@@ -9,51 +9,61 @@ and the allowed range.
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field, fields, replace
+from typing import Any
 
-from dc_servo_friction.core.schema import ConfigError, Value, resolve, validate_value
+from dc_servo_friction.core.schema import SPECS, ConfigError, Value, resolve, validate_value
+
+
+def _default(key: str) -> Any:
+    """Default of a schema key: the dataclasses take their defaults from the one schema."""
+    return SPECS[key].default
+
+
+def _default_tuple(key: str) -> Any:
+    """Default of a list-valued schema key as a tuple (frozen dataclasses hold tuples)."""
+    return tuple(SPECS[key].default)  # type: ignore[arg-type]
 
 
 def _validate(obj: object, group: str) -> None:
     for f in fields(obj):  # type: ignore[arg-type]
         value = getattr(obj, f.name)
-        checked = validate_value(f"{group}.{f.name}", list(value) if isinstance(value, tuple) else value)
-        if isinstance(value, tuple):
-            checked = tuple(checked)  # type: ignore[arg-type]
-        object.__setattr__(obj, f.name, checked)
+        checked: Any = validate_value(f"{group}.{f.name}", list(value) if isinstance(value, tuple) else value)
+        object.__setattr__(obj, f.name, tuple(checked) if isinstance(value, tuple) else checked)
 
 
 @dataclass(frozen=True)
 class DriveParams:
     """DC drive of eq. 4. Units: R_A [ohm], L_A [H], K_phi [N*m/A], J [kg*m^2], limits [V], [A]."""
 
-    R_A: float = 2.0
-    L_A: float = 4.0e-3
-    K_phi: float = 0.1
-    J: float = 2.0e-4
-    voltage_limit: float = 24.0
-    current_limit: float = 5.0
-    external_torque: float = 0.0
-    substeps: int = 10
+    R_A: float = _default("drive.R_A")
+    L_A: float = _default("drive.L_A")
+    K_phi: float = _default("drive.K_phi")
+    J: float = _default("drive.J")
+    voltage_limit: float = _default("drive.voltage_limit")
+    current_limit: float = _default("drive.current_limit")
+    external_torque: float = _default("drive.external_torque")
+    substeps: int = _default("drive.substeps")
 
     def __post_init__(self) -> None:
         """Validate every field against the schema."""
         _validate(self, "drive")
 
     @property
-    def Tm(self) -> float:  # noqa: N802 - the paper's symbol
+    def Tm(self) -> float:
         """Electromechanical time constant T_m = J R_A / K_phi^2 [s] (eq. 5)."""
         return self.J * self.R_A / self.K_phi**2
 
     @property
-    def Ta(self) -> float:  # noqa: N802 - the paper's symbol
+    def Ta(self) -> float:
         """Electrical time constant T_A = L_A / R_A [s] (eq. 5)."""
         return self.L_A / self.R_A
 
     @property
-    def wN(self) -> float:  # noqa: N802 - the paper's symbol
+    def wN(self) -> float:
         """Natural frequency omega_N = 1 / sqrt(T_m T_A) [rad/s] (eq. 8)."""
         return 1.0 / math.sqrt(self.Tm * self.Ta)
 
@@ -67,13 +77,13 @@ class DriveParams:
 class FrictionParams:
     """LuGre friction of eqs. 1-3. Units: sigma0 [N*m/rad], sigma1, alpha2 [N*m*s/rad], Fc, Fs [N*m], vs [rad/s]."""
 
-    enabled: bool = True
-    sigma0: float = 1.0e3
-    sigma1: float = math.sqrt(1.0e3 * 2.0e-4)
-    alpha2: float = 5.0e-4
-    Fc: float = 0.02
-    Fs: float = 0.03
-    vs: float = 0.1
+    enabled: bool = _default("friction.enabled")
+    sigma0: float = _default("friction.sigma0")
+    sigma1: float = _default("friction.sigma1")
+    alpha2: float = _default("friction.alpha2")
+    Fc: float = _default("friction.Fc")
+    Fs: float = _default("friction.Fs")
+    vs: float = _default("friction.vs")
 
     def __post_init__(self) -> None:
         """Validate fields; F_S >= F_C (eq. 3)."""
@@ -87,10 +97,10 @@ class FrictionParams:
 class NominalParams:
     """Controller's view of the drive as factors of the true values (model error studies)."""
 
-    R_A_factor: float = 1.0
-    L_A_factor: float = 1.0
-    K_phi_factor: float = 1.0
-    J_factor: float = 1.0
+    R_A_factor: float = _default("nominal.R_A_factor")
+    L_A_factor: float = _default("nominal.L_A_factor")
+    K_phi_factor: float = _default("nominal.K_phi_factor")
+    J_factor: float = _default("nominal.J_factor")
 
     def __post_init__(self) -> None:
         """Validate every field against the schema."""
@@ -111,30 +121,27 @@ class NominalParams:
 class ControlParams:
     """Position controller of eqs. 6, 7, 11. Units: rate_hz [Hz], T_F [s], Kp [V/rad], Kp_xd [V]."""
 
-    rate_hz: float = 1000.0
-    T_F: float = 1.0e-3
-    wc_ratio: float = 3.0
-    Kp_schedule: str = "paper"
-    Kp: float = 10.0
-    Kp_xd: float = 0.1
-    Kp_table_xd: tuple[float, ...] = (1.0e-4, 1.0)
-    Kp_table_gain: tuple[float, ...] = (16.0, 1.0)
-    stability_policy: str = "clamp"
-    min_gain_margin_db: float = 6.0
-    min_phase_margin_deg: float = 30.0
-    integral_wi: float = 10.0
+    rate_hz: float = _default("control.rate_hz")
+    T_F: float = _default("control.T_F")
+    wc_ratio: float = _default("control.wc_ratio")
+    Kp_schedule: str = _default("control.Kp_schedule")
+    Kp: float = _default("control.Kp")
+    Kp_xd: float = _default("control.Kp_xd")
+    Kp_table_xd: tuple[float, ...] = _default_tuple("control.Kp_table_xd")
+    Kp_table_gain: tuple[float, ...] = _default_tuple("control.Kp_table_gain")
+    stability_policy: str = _default("control.stability_policy")
+    min_gain_margin_db: float = _default("control.min_gain_margin_db")
+    min_phase_margin_deg: float = _default("control.min_phase_margin_deg")
+    integral_wi: float = _default("control.integral_wi")
 
     def __post_init__(self) -> None:
         """Validate fields; the look-up table has matching, strictly increasing scales."""
         _validate(self, "control")
         xd, gain = self.Kp_table_xd, self.Kp_table_gain
         if len(xd) != len(gain):
-            msg = (
-                f"control.Kp_table_gain has {len(gain)} entries: expected as many as "
-                f"control.Kp_table_xd ({len(xd)})"
-            )
+            msg = f"control.Kp_table_gain has {len(gain)} entries: expected as many as control.Kp_table_xd ({len(xd)})"
             raise ConfigError(msg)
-        if any(b <= a for a, b in zip(xd, xd[1:])):
+        if any(b <= a for a, b in itertools.pairwise(xd)):
             msg = f"control.Kp_table_xd = {list(xd)!r} is not allowed: expected strictly increasing scales in rad"
             raise ConfigError(msg)
 
@@ -146,12 +153,14 @@ class ControlParams:
 
 @dataclass(frozen=True)
 class CompensationParams:
-    """Friction compensation of eqs. 9-10 and the baselines. tau_q [s]; gain, lugre_factor [-]."""
+    """Friction compensation of eqs. 9-10 and the baselines. tau_q [s]; gain, lugre_factor [-]; u_hat_source."""
 
-    mode: str = "inverse_model"
-    tau_q: float = 1.0e-3
-    gain: float = 1.0
-    lugre_factor: float = 1.0
+    mode: str = _default("compensation.mode")
+    tau_q: float = _default("compensation.tau_q")
+    tau_q_model_following: float = _default("compensation.tau_q_model_following")
+    u_hat_source: str = _default("compensation.u_hat_source")
+    gain: float = _default("compensation.gain")
+    lugre_factor: float = _default("compensation.lugre_factor")
 
     def __post_init__(self) -> None:
         """Validate every field against the schema."""
@@ -162,11 +171,11 @@ class CompensationParams:
 class ReferenceParams:
     """Reference trajectory. amplitude [rad], frequency [Hz] (0 = paper's), duration [s] (0 = periods/f)."""
 
-    name: str = "paper"
-    amplitude: float = 1.0e-2
-    frequency: float = 0.0
-    periods: float = 2.0
-    duration: float = 0.0
+    name: str = _default("reference.name")
+    amplitude: float = _default("reference.amplitude")
+    frequency: float = _default("reference.frequency")
+    periods: float = _default("reference.periods")
+    duration: float = _default("reference.duration")
 
     def __post_init__(self) -> None:
         """Validate every field against the schema."""
@@ -177,7 +186,7 @@ class ReferenceParams:
 class AnalysisParams:
     """Analysis thresholds. stuck_velocity [rad/s]."""
 
-    stuck_velocity: float = 1.0e-4
+    stuck_velocity: float = _default("analysis.stuck_velocity")
 
     def __post_init__(self) -> None:
         """Validate every field against the schema."""

@@ -101,7 +101,7 @@ def sample(params: ReferenceParams, vs: float, dt_s: float) -> Trajectory:
     if not (dt_s > 0.0 and math.isfinite(dt_s)):
         msg = f"dt_s = {dt_s!r} is out of range: expected a finite period > 0 s"
         raise ValueError(msg)
-    n = int(math.floor(duration_s(params, vs) / dt_s + 1e-9)) + 1
+    n = math.floor(duration_s(params, vs) / dt_s + 1e-9) + 1
     t = np.arange(n) * dt_s
     pos, vel = evaluate(params, vs, t)
     return Trajectory(t, pos, vel)

@@ -123,7 +123,11 @@ def max_gain(drive: DriveParams, control: ControlParams) -> float:
 
     def ok(kp: float) -> bool:
         m = margins(kp, drive, control)
-        return m.stable and m.gain_margin_db >= control.min_gain_margin_db and m.phase_margin_deg >= control.min_phase_margin_deg
+        return (
+            m.stable
+            and m.gain_margin_db >= control.min_gain_margin_db
+            and m.phase_margin_deg >= control.min_phase_margin_deg
+        )
 
     lo, hi = 1.0e-6, 1.0
     if not ok(lo):

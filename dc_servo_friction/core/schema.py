@@ -14,9 +14,9 @@ import math
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Union
+from typing import Any
 
-Value = Union[bool, int, float, str, list[float]]
+Value = bool | int | float | str | list[float]
 
 
 class ConfigError(ValueError):
@@ -70,77 +70,233 @@ class ParamSpec:
 
 _SIGMA1_DEFAULT = math.sqrt(1.0e3 * 2.0e-4)  # sqrt(sigma0 * J) at the default plant: damping ratio 0.5
 
-_POS = {"low": 0.0, "low_open": True}
-_NONNEG = {"low": 0.0}
 
 SCHEMA: tuple[ParamSpec, ...] = (
     # --- drive (eq. 4): the real DC drive and, through nominal.*, the controller's view of it
-    ParamSpec("drive.R_A", 2.0, "ohm", "armature resistance R_A (eq. 4)", **_POS),
-    ParamSpec("drive.L_A", 4.0e-3, "H", "armature inductance L_A (eq. 4)", **_POS),
-    ParamSpec("drive.K_phi", 0.1, "N*m/A", "torque and back-EMF constant K_phi (eq. 4)", **_POS),
-    ParamSpec("drive.J", 2.0e-4, "kg*m^2", "rotor plus load inertia J (eq. 4)", **_POS),
-    ParamSpec("drive.voltage_limit", 24.0, "V", "power stage voltage limit |u_A|", **_POS),
-    ParamSpec("drive.current_limit", 5.0, "A", "current limitation |i_A| (paper, conclusions)", **_POS),
+    ParamSpec("drive.R_A", 2.0, "ohm", "armature resistance R_A (eq. 4)", low=0.0, low_open=True),
+    ParamSpec("drive.L_A", 4.0e-3, "H", "armature inductance L_A (eq. 4)", low=0.0, low_open=True),
+    ParamSpec("drive.K_phi", 0.1, "N*m/A", "torque and back-EMF constant K_phi (eq. 4)", low=0.0, low_open=True),
+    ParamSpec("drive.J", 2.0e-4, "kg*m^2", "rotor plus load inertia J (eq. 4)", low=0.0, low_open=True),
+    ParamSpec("drive.voltage_limit", 24.0, "V", "power stage voltage limit |u_A|", low=0.0, low_open=True),
+    ParamSpec("drive.current_limit", 5.0, "A", "current limitation |i_A| (paper, conclusions)", low=0.0, low_open=True),
     ParamSpec("drive.external_torque", 0.0, "N*m", "constant external load torque added to friction"),
     ParamSpec(
-        "drive.substeps", 10, "", "plant sub-steps per control period (LuGre bristle stiffness)",
-        low=1, high=1000, read_only=True,
+        "drive.substeps",
+        10,
+        "",
+        "plant sub-steps per control period (LuGre bristle stiffness)",
+        low=1,
+        high=1000,
+        read_only=True,
     ),
     # --- friction (eqs. 1-3): LuGre model of the real drive
     ParamSpec("friction.enabled", True, "", "LuGre friction on the real drive (false: drive == no-load model)"),
-    ParamSpec("friction.sigma0", 1.0e3, "N*m/rad", "bristle stiffness sigma0 (eqs. 1-2)", **_POS),
-    ParamSpec("friction.sigma1", _SIGMA1_DEFAULT, "N*m*s/rad", "bristle damping sigma1 (eq. 2)", **_NONNEG),
-    ParamSpec("friction.alpha2", 5.0e-4, "N*m*s/rad", "viscous friction alpha2 (eq. 2)", **_NONNEG),
-    ParamSpec("friction.Fc", 0.02, "N*m", "Coulomb friction torque F_C (eq. 3)", **_POS),
-    ParamSpec("friction.Fs", 0.03, "N*m", "static friction torque F_S >= F_C (eq. 3)", **_POS),
-    ParamSpec("friction.vs", 0.1, "rad/s", "Stribeck velocity v_s (eq. 3; paper: 0.1 rad/s)", **_POS),
+    ParamSpec("friction.sigma0", 1.0e3, "N*m/rad", "bristle stiffness sigma0 (eqs. 1-2)", low=0.0, low_open=True),
+    ParamSpec("friction.sigma1", _SIGMA1_DEFAULT, "N*m*s/rad", "bristle damping sigma1 (eq. 2)", low=0.0),
+    ParamSpec("friction.alpha2", 5.0e-4, "N*m*s/rad", "viscous friction alpha2 (eq. 2)", low=0.0),
+    ParamSpec("friction.Fc", 0.02, "N*m", "Coulomb friction torque F_C (eq. 3)", low=0.0, low_open=True),
+    ParamSpec("friction.Fs", 0.03, "N*m", "static friction torque F_S >= F_C (eq. 3)", low=0.0, low_open=True),
+    ParamSpec("friction.vs", 0.1, "rad/s", "Stribeck velocity v_s (eq. 3; paper: 0.1 rad/s)", low=0.0, low_open=True),
     # --- nominal: the controller's and no-load model's view of the drive, as factors of drive.*
-    ParamSpec("nominal.R_A_factor", 1.0, "", "controller's R_A = factor * drive.R_A", **_POS),
-    ParamSpec("nominal.L_A_factor", 1.0, "", "controller's L_A = factor * drive.L_A", **_POS),
-    ParamSpec("nominal.K_phi_factor", 1.0, "", "controller's K_phi = factor * drive.K_phi", **_POS),
-    ParamSpec("nominal.J_factor", 1.0, "", "controller's J = factor * drive.J", **_POS),
+    ParamSpec("nominal.R_A_factor", 1.0, "", "controller's R_A = factor * drive.R_A", low=0.0, low_open=True),
+    ParamSpec("nominal.L_A_factor", 1.0, "", "controller's L_A = factor * drive.L_A", low=0.0, low_open=True),
+    ParamSpec("nominal.K_phi_factor", 1.0, "", "controller's K_phi = factor * drive.K_phi", low=0.0, low_open=True),
+    ParamSpec("nominal.J_factor", 1.0, "", "controller's J = factor * drive.J", low=0.0, low_open=True),
     # --- control (eqs. 6, 7, 11)
     ParamSpec("control.rate_hz", 1000.0, "Hz", "control and sampling rate", low=1.0, high=100000.0, read_only=True),
-    ParamSpec("control.T_F", 1.0e-3, "s", "time constant T_F of the filter H_R (eq. 6)", **_POS),
+    ParamSpec("control.T_F", 1.0e-3, "s", "time constant T_F of the filter H_R (eq. 6)", low=0.0, low_open=True),
     ParamSpec("control.wc_ratio", 3.0, "", "omega_c / omega_N of the causal inverse (eq. 7)", low=1.0, high=100.0),
     ParamSpec(
-        "control.Kp_schedule", "paper", "",
+        "control.Kp_schedule",
+        "paper",
+        "",
         "P gain source: paper (Kp*x_d = Kp_xd, eq. 11), table (log-log look-up), fixed (control.Kp)",
         choices=("paper", "table", "fixed"),
     ),
-    ParamSpec("control.Kp", 10.0, "V/rad", "fixed P gain (Kp_schedule = fixed)", **_POS),
-    ParamSpec("control.Kp_xd", 0.1, "V", "product Kp * x_d of eq. 11 (paper: 0.1 to 1)", **_POS),
-    ParamSpec("control.Kp_table_xd", [1.0e-4, 1.0], "rad", "look-up table: reference scales x_d", **_POS),
-    ParamSpec("control.Kp_table_gain", [16.0, 1.0], "V/rad", "look-up table: P gains at those scales", **_POS),
+    ParamSpec("control.Kp", 10.0, "V/rad", "fixed P gain (Kp_schedule = fixed)", low=0.0, low_open=True),
+    ParamSpec("control.Kp_xd", 1.0, "V", "product Kp * x_d of eq. 11 (paper: 0.1 to 1)", low=0.0, low_open=True),
     ParamSpec(
-        "control.stability_policy", "clamp", "",
+        "control.Kp_table_xd", [1.0e-4, 1.0], "rad", "look-up table: reference scales x_d", low=0.0, low_open=True
+    ),
+    ParamSpec(
+        "control.Kp_table_gain", [16.0, 1.0], "V/rad", "look-up table: P gains at those scales", low=0.0, low_open=True
+    ),
+    ParamSpec(
+        "control.stability_policy",
+        "clamp",
+        "",
         "scheduled gain beyond the margins: clamp it to the limit or refuse to start",
         choices=("clamp", "refuse"),
     ),
     ParamSpec("control.min_gain_margin_db", 6.0, "dB", "required gain margin of the no-load loop", low=0.0, high=60.0),
-    ParamSpec("control.min_phase_margin_deg", 30.0, "deg", "required phase margin of the no-load loop", low=0.0, high=90.0),
-    ParamSpec("control.integral_wi", 10.0, "rad/s", "integral corner omega_i of the PI baseline", **_POS),
+    ParamSpec(
+        "control.min_phase_margin_deg", 30.0, "deg", "required phase margin of the no-load loop", low=0.0, high=90.0
+    ),
+    ParamSpec(
+        "control.integral_wi", 10.0, "rad/s", "integral corner omega_i of the PI baseline", low=0.0, low_open=True
+    ),
     # --- compensation (eqs. 9-10) and baselines
     ParamSpec(
-        "compensation.mode", "inverse_model", "",
-        "friction compensation: none, inverse_model, model_following (eqs. 9-10); baselines integral, lugre_feedforward",
+        "compensation.mode",
+        "inverse_model",
+        "",
+        "friction compensation: none, inverse_model, model_following (eqs. 9-10); "
+        "baselines integral, lugre_feedforward",
         choices=("none", "inverse_model", "model_following", "integral", "lugre_feedforward"),
     ),
-    ParamSpec("compensation.tau_q", 1.0e-3, "s", "time constant of the 2nd-order Q filter 1/(tau_q s + 1)^2 on measured signals", **_POS),
+    ParamSpec(
+        "compensation.tau_q",
+        5.0e-4,
+        "s",
+        "inverse_model: time constant of the Q filter 1/(tau_q s + 1)^2 on measured signals",
+        low=0.0,
+        low_open=True,
+    ),
+    ParamSpec(
+        "compensation.tau_q_model_following",
+        5.0e-2,
+        "s",
+        "model_following: Q filter time constant; it sets the loop's integral action 1/(2 tau) on theta_0 - theta",
+        low=0.0,
+        low_open=True,
+    ),
+    ParamSpec(
+        "compensation.u_hat_source",
+        "measured",
+        "",
+        "inverse_model: u_hat_A from eq. 9 on the measured current (the paper) "
+        "or the voltage commanded over the last period",
+        choices=("measured", "command"),
+    ),
     ParamSpec("compensation.gain", 1.0, "", "factor on u_comp (1 = the paper's eq. 10)", low=0.0, high=2.0),
-    ParamSpec("compensation.lugre_factor", 1.0, "", "lugre_feedforward: model's Fc, Fs, alpha2 = factor * plant's", **_POS),
+    ParamSpec(
+        "compensation.lugre_factor",
+        1.0,
+        "",
+        "lugre_feedforward: model's Fc, Fs, alpha2 = factor * plant's",
+        low=0.0,
+        low_open=True,
+    ),
     # --- reference trajectory
     ParamSpec(
-        "reference.name", "paper", "",
+        "reference.name",
+        "paper",
+        "",
         "trajectory: paper (Figs. 2-3 worst case), sine, trapezoid, steps",
         choices=("paper", "sine", "trapezoid", "steps"),
     ),
-    ParamSpec("reference.amplitude", 1.0e-2, "rad", "amplitude A (paper: 1e-2 rad)", **_POS),
-    ParamSpec("reference.frequency", 0.0, "Hz", "frequency; 0 = the paper's vs / (10 * 2 pi * 1e-2 rad)", **_NONNEG),
-    ParamSpec("reference.periods", 2.0, "", "number of periods", **_POS),
-    ParamSpec("reference.duration", 0.0, "s", "run length; 0 = periods / frequency", **_NONNEG),
+    ParamSpec("reference.amplitude", 1.0e-2, "rad", "amplitude A (paper: 1e-2 rad)", low=0.0, low_open=True),
+    ParamSpec("reference.frequency", 0.0, "Hz", "frequency; 0 = the paper's vs / (10 * 2 pi * 1e-2 rad)", low=0.0),
+    ParamSpec("reference.periods", 2.0, "", "number of periods", low=0.0, low_open=True),
+    ParamSpec("reference.duration", 0.0, "s", "run length; 0 = periods / frequency", low=0.0),
     # --- analysis thresholds
-    ParamSpec("analysis.stuck_velocity", 1.0e-4, "rad/s", "|omega| below this while the reference moves counts as stuck", **_POS),
+    ParamSpec(
+        "analysis.stuck_velocity",
+        1.0e-4,
+        "rad/s",
+        "|omega| below this while the reference moves counts as stuck",
+        low=0.0,
+        low_open=True,
+    ),
+)
+
+# --- timing: node-only parameters of the ROS nodes (not part of Config; see nodes/ and core/timing.py)
+SCHEMA += (
+    ParamSpec(
+        "timing.mode",
+        "realtime",
+        "",
+        "realtime: fixed-rate wall-clock loops; lockstep: the drive advances only when the command arrived",
+        choices=("realtime", "lockstep"),
+        read_only=True,
+    ),
+    ParamSpec(
+        "timing.command_timeout",
+        0.05,
+        "s",
+        "realtime: a newest command older than this makes the drive apply 0 V (safe state)",
+        low=0.0,
+        high=10.0,
+        low_open=True,
+    ),
+    ParamSpec(
+        "timing.drive_state_subscribers",
+        1,
+        "",
+        "drive: matched drive/state subscriptions to wait for before sample 0",
+        low=0,
+        high=64,
+        read_only=True,
+    ),
+    ParamSpec(
+        "timing.model_lead",
+        2,
+        "",
+        "model: samples the no-load loop publishes ahead of the newest drive sample",
+        low=1,
+        high=1000,
+        read_only=True,
+    ),
+    ParamSpec(
+        "timing.model_timeout",
+        1.0,
+        "s",
+        "controller, lockstep + model_following: wall time to wait for model/state before passing None",
+        low=0.0,
+        high=60.0,
+        low_open=True,
+    ),
+    ParamSpec(
+        "timing.busy_wait",
+        2.0e-4,
+        "s",
+        "realtime drive: spin without sleeping for this long before each deadline",
+        low=0.0,
+        high=1.0e-2,
+    ),
+    ParamSpec(
+        "timing.stamp_tolerance",
+        1.0,
+        "s",
+        "inputs: a stamp more than this ahead of the newest accepted one is dropped as far future",
+        low=0.0,
+        high=3600.0,
+        low_open=True,
+    ),
+    ParamSpec(
+        "timing.clock_divider",
+        10,
+        "",
+        "lockstep drive: publish /clock every N samples",
+        low=1,
+        high=100000,
+        read_only=True,
+    ),
+    ParamSpec(
+        "timing.multiple_publishers",
+        "safe_state",
+        "",
+        "drive: while drive/command has more than one publisher, apply 0 V (safe_state) or the first command per sample",
+        choices=("safe_state", "first_wins"),
+    ),
+    ParamSpec("timing.peer_log_period", 2.0, "s", "log what a node waits for this often", low=0.1, high=3600.0),
+    ParamSpec("timing.diagnostics_period", 1.0, "s", "period of the diagnostics topic", low=0.1, high=3600.0),
+    ParamSpec(
+        "timing.settle",
+        0.2,
+        "s",
+        "drive: discovery settling time after all peers matched",
+        low=0.0,
+        high=60.0,
+        read_only=True,
+    ),
+    ParamSpec(
+        "timing.exit_when_done",
+        True,
+        "",
+        "reference: exit 0 after the last sample ('reference done')",
+        read_only=True,
+    ),
 )
 
 SPECS: dict[str, ParamSpec] = {spec.key: spec for spec in SCHEMA}
