@@ -24,7 +24,7 @@ import numpy as np
 from dc_servo_friction.core.controller import PositionController
 from dc_servo_friction.core.drive import DcDrive
 from dc_servo_friction.core.noload import NoLoadLoop
-from dc_servo_friction.core.params import Config
+from dc_servo_friction.core.params import Config, FrictionParams
 from dc_servo_friction.core.reference import Trajectory, sample
 from dc_servo_friction.core.schedule import GainDecision, schedule_gain
 
@@ -102,6 +102,7 @@ def simulate(
     config: Config,
     progress: Callable[[float], None] | None = None,
     trajectory: Trajectory | None = None,
+    plant_friction: FrictionParams | None = None,
 ) -> RunResult:
     """Run one closed-loop experiment.
 
@@ -109,11 +110,13 @@ def simulate(
         config: Validated configuration.
         progress: Called with the completed fraction (0..1) about ten times per run.
         trajectory: Reference samples (default: sampled from ``config.reference``).
+        plant_friction: The real drive's friction if it differs from ``config.friction``, which
+            then is only what the model-based baseline believes (robustness studies).
     """
     dt = config.control.dt_s
     traj = trajectory if trajectory is not None else sample(config.reference, config.friction.vs, dt)
     decision = gain_for(config)
-    drive = DcDrive(config.drive, config.friction, dt)
+    drive = DcDrive(config.drive, config.friction if plant_friction is None else plant_friction, dt)
     model = NoLoadLoop(config, decision.kp)
     ctrl = PositionController(config, decision.kp)
     uses_model = ctrl.mode == "model_following"

@@ -162,7 +162,7 @@ SCHEMA: tuple[ParamSpec, ...] = (
     ),
     ParamSpec(
         "compensation.u_hat_source",
-        "measured",
+        "command",
         "",
         "inverse_model: u_hat_A from eq. 9 on the measured current (the paper) "
         "or the voltage commanded over the last period",

@@ -1,0 +1,257 @@
+"""Timing of the ROS system, as pure functions and small state machines (no rclpy).
+
+Sample k of a run is stamped t_k = k dt (sample time since the drive's sample 0, in both timing
+modes), so a stamp names a sample exactly (:func:`stamp_ns`, :func:`sample_of`). The semantics are
+those of :mod:`dc_servo_friction.core.engine`: the drive publishes sample k at t_k and integrates
+[t_k, t_k+1] with the command that answers sample k-1 (one period of computation delay).
+
+* :class:`Schedule`: drift-free absolute deadlines t0 + k dt on a monotonic wall clock, with
+  whole missed periods counted and skipped rather than run late.
+* :class:`CommandLatch`: what the drive applies at each tick: the command answering k-1 (in time),
+  the newest older one held (deadline miss), or 0 V once the newest is older than
+  ``command_timeout`` (safe state) until fresh commands return.
+* :class:`StampGate`: input validation of stamps: from the past (not newer than the last accepted),
+  far future (more than a tolerance ahead), or a restart of the publisher (stamps back to the start).
+* :class:`Stats`: percentiles of a timing quantity (jitter, latency) over a diagnostics window and
+  over the whole run.
+"""
+
+from __future__ import annotations
+
+import math
+from array import array
+from dataclasses import dataclass
+from enum import Enum
+
+import numpy as np
+
+NS_PER_S = 1_000_000_000
+
+
+def period_ns(dt_s: float) -> float:
+    """Control period dt [s] in ns (a float: 1/3 ms is not an integer number of ns)."""
+    if not (dt_s > 0.0 and math.isfinite(dt_s)):
+        msg = f"dt_s = {dt_s!r} is out of range: expected a finite period > 0 s"
+        raise ValueError(msg)
+    return dt_s * NS_PER_S
+
+
+def stamp_ns(k: int, dt_s: float) -> int:
+    """Stamp of sample k [ns]: t_k = k dt."""
+    return round(k * period_ns(dt_s))
+
+
+def sample_of(stamp: int, dt_s: float) -> int:
+    """Sample index of a stamp [ns] (nearest sample)."""
+    return round(stamp / period_ns(dt_s))
+
+
+def is_sample_stamp(stamp: int, dt_s: float, tolerance_ns: int = 1000) -> bool:
+    """True if ``stamp`` [ns] lies within ``tolerance_ns`` of a sample instant k dt, k >= 0."""
+    return stamp >= 0 and abs(stamp - stamp_ns(sample_of(stamp, dt_s), dt_s)) <= tolerance_ns
+
+
+@dataclass
+class Schedule:
+    """Drift-free schedule of absolute deadlines t0 + k dt [ns] on a monotonic clock.
+
+    Attributes:
+        t0_ns: Deadline of sample 0 [ns].
+        dt_s: Period [s].
+    """
+
+    t0_ns: int
+    dt_s: float
+
+    def deadline(self, k: int) -> int:
+        """Deadline of sample k [ns]."""
+        return self.t0_ns + stamp_ns(k, self.dt_s)
+
+    def overdue(self, k: int, now_ns: int) -> int:
+        """Whole periods by which sample k's deadline has passed at ``now_ns`` (0 if in time).
+
+        Sample k is still run if it is less than one period late; otherwise this many samples
+        (k, k+1, ...) are skipped so that the loop stays aligned to t0 + k dt.
+        """
+        late = now_ns - self.deadline(k)
+        if late < period_ns(self.dt_s):
+            return 0
+        return int(late // period_ns(self.dt_s))
+
+
+class Verdict(Enum):
+    """Outcome of :meth:`CommandLatch.latch` for one tick."""
+
+    START = "start"  # sample 0: nothing to answer yet, 0 V (engine: u_-1 = 0)
+    IN_TIME = "in_time"  # the command answering k-1 arrived
+    LATE = "late"  # deadline miss: the newest command is older; it is held
+    SAFE = "safe"  # the newest command is older than the timeout (or none): 0 V
+    BLOCKED = "blocked"  # more than one publisher and policy safe_state: 0 V
+
+
+@dataclass
+class CommandLatch:
+    """The drive's zero-order hold of commands, with deadline misses and the safe state.
+
+    Attributes:
+        dt_s: Control period [s].
+        timeout_s: A newest command answering a sample older than ``timeout_s`` before the one due
+            (k-1) is not applied: 0 V (safe state).
+    """
+
+    dt_s: float
+    timeout_s: float
+    newest_k: int | None = None
+    newest_voltage: float = 0.0
+
+    def offer(self, k: int, voltage: float) -> bool:
+        """Store a command answering sample k; refused (False) unless it is newer than the stored one."""
+        if self.newest_k is not None and k <= self.newest_k:
+            return False
+        self.newest_k, self.newest_voltage = k, voltage
+        return True
+
+    def reset(self) -> None:
+        """Forget the stored command (drive restart)."""
+        self.newest_k, self.newest_voltage = None, 0.0
+
+    def latch(self, k: int, blocked: bool = False) -> tuple[float, Verdict]:
+        """Return (voltage [V], verdict) to hold over [t_k, t_k+1]."""
+        if k == 0:
+            return 0.0, Verdict.START
+        if blocked:
+            return 0.0, Verdict.BLOCKED
+        due = k - 1
+        if self.newest_k is not None and self.newest_k >= due:
+            return self.newest_voltage, Verdict.IN_TIME
+        # Age of the newest command relative to the one due; none at all counts from sample 0.
+        answered = -1 if self.newest_k is None else self.newest_k
+        if (due - answered) * self.dt_s > self.timeout_s:
+            return 0.0, Verdict.SAFE
+        return self.newest_voltage, Verdict.LATE
+
+
+class Gate(Enum):
+    """Outcome of :meth:`StampGate.check`."""
+
+    OK = "ok"
+    PAST = "past"
+    FUTURE = "future"
+    RESTART = "restart"
+
+
+@dataclass
+class StampGate:
+    """Stamp validation of one input stream (samples stamped k dt).
+
+    A stamp not newer than the last accepted one is from the past, unless it lies within the first
+    ``restart_samples`` samples: then the publisher restarted (new run from sample 0) and the
+    stream starts over. A stamp more than ``tolerance_s`` ahead of the last accepted one is far
+    future; after ``resync`` consecutive far-future stamps that advance by at most ``tolerance_s``
+    among themselves the stream is taken to have jumped for real (long outage) and resynchronises.
+
+    Attributes:
+        dt_s: Sample period [s].
+        tolerance_s: Largest accepted step ahead [s].
+        restart_samples: Stamps below this many samples count as a restart when they go back.
+        resync: Consecutive consistent far-future stamps that resynchronise the stream.
+    """
+
+    dt_s: float
+    tolerance_s: float
+    restart_samples: int = 10
+    resync: int = 5
+    last_ns: int | None = None
+    _future_last: int | None = None
+    _future_count: int = 0
+
+    def check(self, stamp: int) -> Gate:
+        """Classify ``stamp`` [ns]; OK and RESTART update the stream's last stamp."""
+        if stamp < 0:
+            return Gate.PAST
+        last = self.last_ns
+        if last is None:
+            self.last_ns = stamp
+            return Gate.OK
+        if stamp <= last:
+            if stamp < last and stamp < stamp_ns(self.restart_samples, self.dt_s):
+                self._accept(stamp)
+                return Gate.RESTART
+            return Gate.PAST
+        tol = self.tolerance_s * NS_PER_S
+        if stamp - last > tol:
+            consistent = self._future_last is not None and 0 < stamp - self._future_last <= tol
+            self._future_count = self._future_count + 1 if consistent else 1
+            self._future_last = stamp
+            if self._future_count >= self.resync:
+                self._accept(stamp)
+                return Gate.OK
+            return Gate.FUTURE
+        self._accept(stamp)
+        return Gate.OK
+
+    def _accept(self, stamp: int) -> None:
+        self.last_ns = stamp
+        self._future_last, self._future_count = None, 0
+
+    def reset(self) -> None:
+        """Forget the stream (accept any next stamp)."""
+        self._accept(0)
+        self.last_ns = None
+
+
+class Stats:
+    """A timing quantity (e.g. jitter [s] or latency [s]) over a window and over the whole run.
+
+    The window is what one diagnostics message reports; :meth:`roll` starts the next one. The
+    run total keeps up to ``capacity`` values (then every further value replaces a rolling slot,
+    so the run percentiles stay representative of the whole run at bounded memory).
+    """
+
+    def __init__(self, capacity: int = 1_000_000) -> None:
+        """Create empty statistics holding at most ``capacity`` run values."""
+        self.capacity = capacity
+        self._window = array("d")
+        self._run = array("d")
+        self._n = 0
+        self.run_max = -math.inf
+
+    def add(self, value: float) -> None:
+        """Record one value."""
+        self._window.append(value)
+        if len(self._run) < self.capacity:
+            self._run.append(value)
+        else:
+            self._run[self._n % self.capacity] = value
+        self._n += 1
+        if value > self.run_max:
+            self.run_max = value
+
+    @property
+    def count(self) -> int:
+        """Values recorded over the whole run."""
+        return self._n
+
+    @staticmethod
+    def _summary(values: array[float]) -> dict[str, float]:
+        if not values:
+            return {"n": 0.0, "p50": math.nan, "p99": math.nan, "max": math.nan}
+        a = np.frombuffer(values, dtype=float)
+        p50, p99 = np.percentile(a, [50.0, 99.0])
+        return {"n": float(a.size), "p50": float(p50), "p99": float(p99), "max": float(a.max())}
+
+    def window(self) -> dict[str, float]:
+        """n, p50, p99 and max of the current window."""
+        return self._summary(self._window)
+
+    def run(self) -> dict[str, float]:
+        """n, p50, p99 and max over the whole run (max is exact, percentiles from the kept values)."""
+        out = self._summary(self._run)
+        out["n"] = float(self._n)
+        if self._n:
+            out["max"] = self.run_max
+        return out
+
+    def roll(self) -> None:
+        """Start a new window."""
+        self._window = array("d")
