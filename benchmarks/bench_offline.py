@@ -174,6 +174,21 @@ def gain_table(base: Config) -> tuple[str, list[dict[str, object]]]:
     return "\n".join(lines), rows
 
 
+def model_following_table(base: Config) -> tuple[str, list[dict[str, object]]]:
+    """Table 1b: the model_following reading vs its Q time constant (its integral action 1/(2 tau))."""
+    none = rms_error(simulate(with_overrides(base, compensation={"mode": "none"})))
+    lines = ["| tau_q_model_following [s] | integral action 1/(2 tau) [1/s] | RMS e [rad] | vs none |", "|---|---|---|---|"]
+    rows: list[dict[str, object]] = []
+    for tau in (0.5e-3, 1e-3, 2e-3, 5e-3, 10e-3, 20e-3, 50e-3, 100e-3):
+        res = simulate(with_overrides(base, compensation={"mode": "model_following", "tau_q_model_following": tau}))
+        e = rms_error(res)
+        diverged = not math.isfinite(e) or e > 10 * none
+        rows.append({"tau_s": tau, "rms_error_rad": e, "diverged": diverged})
+        label = "diverged" if diverged else fmt_ratio(none / e)
+        lines.append(f"| {tau:g} | {1 / (2 * tau):.0f} | {e:.3e} | {label} |")
+    return "\n".join(lines), rows
+
+
 def speed_section(base: Config, repeats: int = 5) -> tuple[str, dict[str, float]]:
     """Real-time factor of the engine (median of repeats) and cost of one drive period [us]."""
     out: dict[str, float] = {}
@@ -207,6 +222,7 @@ def main(argv: list[str] | None = None) -> int:
     data: dict[str, object] = {"python": sys.version.split()[0], "machine": platform.machine()}
     for title, fn in (
         ("1. Compensation per mode and scale (offline engine)", compensation_table),
+        ("1b. The model_following reading vs its Q filter", model_following_table),
         ("2. Robustness: wrong controller model, different plant friction (paper reference)", robustness_table),
         ("3. Gain scheduling: error vs Kp x_d (paper reference)", gain_table),
     ):

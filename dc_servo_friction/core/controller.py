@@ -162,12 +162,12 @@ class PositionController:
         u_comp = 0.0
         if mode == "inverse_model":
             d = self.drive
-            qi, dqi, _ = self._q_current.update(current)
             qw, dqw, ddqw = self._q_omega.update(omega)
             k = d.J / d.K_phi
             if self._command_source:
                 u_hat = self._q_command.update(self._u_prev2)[0]
             else:
+                qi, dqi, _ = self._q_current.update(current)
                 u_hat = armature_voltage(d, qi, dqi, qw)
             u_a0 = armature_voltage(d, k * dqw, k * ddqw, qw)
             u_comp = self.comp_gain * (u_hat - u_a0)
