@@ -34,11 +34,19 @@ TOPICS: tuple[Topic, ...] = (
     Topic("reference", JOINT_STATE, "position = theta_ref [rad], velocity = omega_ref [rad/s]"),
     Topic("drive/state", JOINT_STATE, "measured theta [rad], omega [rad/s], effort = armature current i_A [A]"),
     Topic("drive/command", JOINT_STATE, "effort = armature voltage u_A [V]; stamp = the sample it answers"),
-    Topic("drive/friction", JOINT_STATE, "effort = simulated LuGre friction torque F [N*m], mean over the period from the stamp"),
+    Topic(
+        "drive/friction",
+        JOINT_STATE,
+        "effort = simulated LuGre friction torque F [N*m], mean over the period from the stamp",
+    ),
     Topic("model/state", JOINT_STATE, "no-load model theta_0 [rad], omega_0 [rad/s], effort = i_A0 [A]"),
     Topic("model/command", JOINT_STATE, "effort = u_A0 [V], the no-load model's command"),
     Topic("controller/compensation", JOINT_STATE, "effort = u_comp [V]; position = tracking error [rad]"),
-    Topic("diagnostics", "diagnostic_msgs/msg/DiagnosticArray", "per node, 1 Hz: rate, jitter, misses, latency, stale, rejected"),
+    Topic(
+        "diagnostics",
+        "diagnostic_msgs/msg/DiagnosticArray",
+        "per node, 1 Hz: rate, jitter, misses, latency, stale, rejected",
+    ),
     Topic("clock", "rosgraph_msgs/msg/Clock", "simulation time in lock-step mode"),
 )
 

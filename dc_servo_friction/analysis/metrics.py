@@ -1,6 +1,8 @@
 """Tracking metrics of one run, computed from sampled signals (offline engine or a recorded bag).
 
 All inputs are equal-length arrays sampled at the control instants; every metric states its unit.
+Signals read from a bag may hold NaN where a topic had no message for a sample: RMS, max and
+mean values use the finite samples only, fractions count over all samples.
 """
 
 from __future__ import annotations
@@ -27,6 +29,13 @@ class Metrics:
         compensation_rms_v: RMS of u_comp [V].
         voltage_rms_v: RMS of u_A [V].
         samples: Number of samples.
+        duration_s: Samples times the period [s] (NaN if the period is unknown).
+        stuck_time_s: Time stuck [s] (stuck_fraction * duration_s).
+        saturated_time_s: Time at a voltage or current limit [s].
+        model_max_error_rad: Max |theta - theta_0| [rad].
+        compensation_max_v: Max |u_comp| [V].
+        compensation_mean_abs_v: Mean |u_comp| [V] (the compensation's effort in the L1 sense).
+        voltage_max_v: Max |u_A| [V].
     """
 
     rms_error_rad: float
@@ -39,27 +48,64 @@ class Metrics:
     compensation_rms_v: float
     voltage_rms_v: float
     samples: int
+    duration_s: float = math.nan
+    stuck_time_s: float = math.nan
+    saturated_time_s: float = math.nan
+    model_max_error_rad: float = math.nan
+    compensation_max_v: float = math.nan
+    compensation_mean_abs_v: float = math.nan
+    voltage_max_v: float = math.nan
 
     def as_dict(self) -> dict[str, float | int]:
         """Plain dict for JSON."""
         return asdict(self)
 
 
+def _finite(x: np.ndarray) -> np.ndarray:
+    arr: np.ndarray = np.asarray(x, float)
+    out: np.ndarray = arr[np.isfinite(arr)]
+    return out
+
+
 def _rms(x: np.ndarray) -> float:
+    x = _finite(x)
     return float(np.sqrt(np.mean(np.square(x)))) if x.size else math.nan
+
+
+def _max_abs(x: np.ndarray) -> float:
+    x = _finite(x)
+    return float(np.max(np.abs(x))) if x.size else math.nan
+
+
+def _mean_abs(x: np.ndarray) -> float:
+    x = _finite(x)
+    return float(np.mean(np.abs(x))) if x.size else math.nan
+
+
+def _period(signals: Mapping[str, np.ndarray], dt_s: float | None) -> float:
+    if dt_s is not None:
+        return float(dt_s)
+    t = signals.get("t")
+    if t is not None and np.asarray(t).size > 1:
+        return float(np.median(np.diff(np.asarray(t, float))))
+    return math.nan
 
 
 def compute(
     signals: Mapping[str, np.ndarray],
     stuck_velocity: float,
     voltage_limit: float | None = None,
+    *,
+    current_limit: float | None = None,
+    dt_s: float | None = None,
 ) -> Metrics:
     """Compute :class:`Metrics` from signals named as in :data:`dc_servo_friction.core.engine.SIGNALS`.
 
     Required: ``reference``, ``theta``, ``omega``, ``reference_velocity``. Optional:
-    ``model_theta``, ``u_comp``, ``voltage``, ``saturated``; a missing one gives NaN (or 0 for
-    saturation). ``voltage_limit`` [V] flags samples with |u| >= 0.999 * limit as saturated when
-    no ``saturated`` signal is given.
+    ``model_theta``, ``u_comp``, ``voltage``, ``current``, ``saturated``, ``t``; a missing one gives
+    NaN (or 0 for saturation). When no ``saturated`` signal is given, samples with
+    |u| >= 0.999 * ``voltage_limit`` [V] or |i| >= 0.999 * ``current_limit`` [A] count as
+    saturated. ``dt_s`` [s] is the sample period (default: the median step of ``t``).
     """
     ref = np.asarray(signals["reference"], float)
     theta = np.asarray(signals["theta"], float)
@@ -74,22 +120,41 @@ def compute(
     model_track = _rms(ref - np.asarray(model, float)) if model is not None else math.nan
     u_comp = signals.get("u_comp")
     voltage = signals.get("voltage")
+    current = signals.get("current")
     sat = signals.get("saturated")
     if sat is not None:
         sat_frac = float(np.mean(np.asarray(sat, float) > 0.5)) if n else 0.0
-    elif voltage is not None and voltage_limit is not None:
-        sat_frac = float(np.mean(np.abs(np.asarray(voltage, float)) >= 0.999 * voltage_limit)) if n else 0.0
+    elif n and (
+        (voltage is not None and voltage_limit is not None) or (current is not None and current_limit is not None)
+    ):
+        flags = np.zeros(n, dtype=bool)
+        if voltage is not None and voltage_limit is not None:
+            flags |= np.abs(np.asarray(voltage, float)) >= 0.999 * voltage_limit
+        if current is not None and current_limit is not None:
+            flags |= np.abs(np.asarray(current, float)) >= 0.999 * current_limit
+        sat_frac = float(np.mean(flags))
     else:
         sat_frac = 0.0
+    finite_err = np.isfinite(err)
+    dt = _period(signals, dt_s)
+    duration = n * dt if n else 0.0
+    stuck_frac = float(np.mean(stuck)) if n else 0.0
     return Metrics(
         rms_error_rad=_rms(err),
-        max_error_rad=float(np.max(np.abs(err))) if n else math.nan,
-        final_error_rad=float(abs(err[-1])) if n else math.nan,
+        max_error_rad=_max_abs(err) if n else math.nan,
+        final_error_rad=float(abs(err[finite_err][-1])) if finite_err.any() else math.nan,
         model_rms_error_rad=model_rms,
         model_tracking_rms_rad=model_track,
-        stuck_fraction=float(np.mean(stuck)) if n else 0.0,
+        stuck_fraction=stuck_frac,
         saturated_fraction=sat_frac,
         compensation_rms_v=_rms(np.asarray(u_comp, float)) if u_comp is not None else math.nan,
         voltage_rms_v=_rms(np.asarray(voltage, float)) if voltage is not None else math.nan,
         samples=n,
+        duration_s=duration,
+        stuck_time_s=stuck_frac * duration,
+        saturated_time_s=sat_frac * duration,
+        model_max_error_rad=_max_abs(theta - np.asarray(model, float)) if model is not None else math.nan,
+        compensation_max_v=_max_abs(np.asarray(u_comp, float)) if u_comp is not None else math.nan,
+        compensation_mean_abs_v=_mean_abs(np.asarray(u_comp, float)) if u_comp is not None else math.nan,
+        voltage_max_v=_max_abs(np.asarray(voltage, float)) if voltage is not None else math.nan,
     )

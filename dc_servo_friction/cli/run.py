@@ -1,17 +1,313 @@
-"""`dc-servo run` (placeholder until its issue lands)."""
+"""`dc-servo run`: the five ROS nodes as separate OS processes, without a launch file.
+
+Spawns ``recorder``, ``model``, ``controller``, ``reference`` and ``drive`` (the executables
+`ros2 run` finds: the console scripts next to this Python, else ``python -m
+dc_servo_friction.nodes.<name>``) with one parameter file written into the run's directory (every
+schema value of this run, in ROS params-file form), in an isolated ROS domain
+(:func:`dc_servo_friction.rosenv.ros_env`). The drive waits until all its subscribers are matched,
+so sample 0 reaches everyone. The run ends when the reference node exits 0 after its last sample
+("reference done"); then the drive, controller and model get SIGINT, then the recorder (so it
+writes everything), each escalated to SIGTERM and SIGKILL on timeouts. Every exit code is checked.
+
+If a node exits before the reference is done, all others are stopped within a second (SIGINT,
+then SIGTERM and SIGKILL), the bag is kept, and the run names the node and its exit code and
+exits 1. Each node's output (stdout and stderr) goes to ``<out>/logs/<node>.log``; the tail of a
+failed node's log is printed. At the end the bag's analysis is printed (dc-servo analyze).
+"""
 
 from __future__ import annotations
 
 import argparse
+import datetime as _dt
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Mapping
+from pathlib import Path
+from typing import IO, Any
 
-from dc_servo_friction.cli.common import CliError
+from dc_servo_friction.cli.common import EXIT_USAGE, CliError, add_config_options, config_values
+from dc_servo_friction.core.params import Config
+from dc_servo_friction.core.reference import duration_s
+from dc_servo_friction.core.schema import SCHEMA, Value, validate_value
+from dc_servo_friction.rosenv import ros_env
+
+#: Spawn order: the recorder first (it subscribes to everything), the drive last (it waits anyway).
+NODES: tuple[str, ...] = ("recorder", "model", "controller", "reference", "drive")
+#: Stop order after the run: the loop first, the recorder last.
+STOP_ORDER: tuple[str, ...] = ("drive", "controller", "model", "reference", "recorder")
+#: Parameter names of the recorder node (see dc_servo_friction/nodes/recorder.py).
+RECORDER_OUTPUT_PARAM = "output"
+RECORDER_STORAGE_PARAM = "storage"
 
 
 def add_parser(parser: argparse.ArgumentParser) -> None:
     """Register the options of `dc-servo run`."""
-    parser.add_argument("args", nargs="*", help=argparse.SUPPRESS)
+    add_config_options(parser)
+    parser.add_argument(
+        "--timing", choices=("lockstep", "realtime"), default="lockstep",
+        help="timing.mode of the nodes (default lockstep: deterministic, equals dc-servo simulate)",
+    )
+    parser.add_argument("--out", metavar="DIR", help="run directory: bag, params.yaml, logs/ (default out/run-<time>)")
+    parser.add_argument("--storage", choices=("mcap", "sqlite3"), default="mcap", help="bag storage (default mcap)")
+    parser.add_argument("--domain-id", type=int, metavar="N", help="ROS_DOMAIN_ID (default: kept if set, else isolated)")
+    parser.add_argument("--no-recorder", action="store_true", help="run the four loop nodes only (no bag)")
+    parser.add_argument("--timeout", type=float, metavar="S", help="wall-time limit of the run (default generous)")
+    parser.add_argument("--verbose", action="store_true", help="echo every node's output, prefixed by its name")
+    parser.add_argument("--quiet", action="store_true", help="no progress output")
+    parser.add_argument(
+        "--node-arg", action="append", default=[], metavar="NODE=ARG", dest="node_args",
+        help=argparse.SUPPRESS,  # extra ROS argument for one node (tests: make a node fail on purpose)
+    )
+
+
+def node_command(name: str) -> list[str]:
+    """The command that starts executable ``name`` (console script next to Python, else -m)."""
+    script = Path(sys.executable).parent / name
+    if script.is_file() and os.access(script, os.X_OK):
+        return [str(script)]
+    return [sys.executable, "-m", f"dc_servo_friction.nodes.{name}"]
+
+
+def recorder_available() -> bool:
+    """False while the recorder is still the placeholder."""
+    try:
+        import dc_servo_friction.nodes.recorder as rec
+
+        text = Path(rec.__file__).read_text(encoding="utf-8")
+    except (ImportError, OSError):
+        return False
+    return "not implemented yet" not in text
+
+
+def nest(values: Mapping[str, Any]) -> dict[str, Any]:
+    """Dotted keys to nested mappings (``drive.R_A`` -> ``{'drive': {'R_A': ...}}``)."""
+    tree: dict[str, Any] = {}
+    for key, value in values.items():
+        node = tree
+        *groups, leaf = key.split(".")
+        for g in groups:
+            node = node.setdefault(g, {})
+        node[leaf] = value
+    return tree
+
+
+def params_document(values: Mapping[str, Value], per_node: Mapping[str, Mapping[str, Any]]) -> dict[str, Any]:
+    """A ROS params-file document: every schema value under ``/**``, node-only ones per node."""
+    full = {spec.key: values.get(spec.key, spec.default) for spec in SCHEMA}
+    doc: dict[str, Any] = {"/**": {"ros__parameters": nest(full)}}
+    for node, params in per_node.items():
+        if params:
+            doc[node] = {"ros__parameters": nest(params)}
+    return doc
+
+
+class Child:
+    """One node process; its merged output goes to a log file (and progress lines are parsed)."""
+
+    def __init__(self, name: str, cmd: list[str], env: Mapping[str, str], log: Path, echo: bool) -> None:
+        """Start the process and its output reader."""
+        self.name = name
+        self.log_path = log
+        self.progress: tuple[float, float] | None = None
+        self._echo = echo
+        self._log: IO[str] = log.open("w", encoding="utf-8")
+        self.proc = subprocess.Popen(  # noqa: S603 - our own executables
+            cmd, env=dict(env), stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+            text=True, bufsize=1,
+        )
+        self._reader = threading.Thread(target=self._read, name=f"log-{name}", daemon=True)
+        self._reader.start()
+
+    def _read(self) -> None:
+        assert self.proc.stdout is not None
+        for line in self.proc.stdout:
+            self._log.write(line)
+            if line.startswith("progress "):
+                try:
+                    done, total = line.split()[1].split("/")
+                    self.progress = (float(done), float(total))
+                except ValueError:
+                    pass
+                continue
+            if self._echo:
+                sys.stderr.write(f"[{self.name}] {line}")
+        self._log.flush()
+
+    def poll(self) -> int | None:
+        """Exit code, or None while running."""
+        return self.proc.poll()
+
+    def signal(self, sig: int) -> None:
+        """Send ``sig`` if the process still runs."""
+        if self.proc.poll() is None:
+            try:
+                self.proc.send_signal(sig)
+            except ProcessLookupError:
+                pass
+
+    def finish(self) -> None:
+        """Wait for the output reader and close the log."""
+        self._reader.join(timeout=5.0)
+        self._log.close()
+
+    def tail(self, n: int = 20) -> str:
+        """Last ``n`` lines of the log."""
+        try:
+            lines = self.log_path.read_text(encoding="utf-8", errors="replace").splitlines()
+        except OSError:
+            return ""
+        lines = [ln for ln in lines if not ln.startswith(("progress ", "TIMING_JSON "))]
+        return "\n".join(lines[-n:])
+
+
+def stop_children(children: list[Child], grace_s: float, term_s: float = 2.0) -> None:
+    """SIGINT every running child, then SIGTERM after ``grace_s``, then SIGKILL after ``term_s`` more."""
+    for sig, wait_s in ((signal.SIGINT, grace_s), (signal.SIGTERM, term_s), (signal.SIGKILL, 5.0)):
+        running = [c for c in children if c.poll() is None]
+        if not running:
+            return
+        for c in running:
+            c.signal(sig)
+        end = time.monotonic() + wait_s
+        while time.monotonic() < end and any(c.poll() is None for c in running):
+            time.sleep(0.02)
+
+
+def _default_out() -> Path:
+    return Path("out") / ("run-" + _dt.datetime.now().strftime("%Y%m%d-%H%M%S"))
 
 
 def run(args: argparse.Namespace) -> int:
-    """Not available yet."""
-    raise CliError("'run' is not implemented yet")
+    """Run the five nodes; exit 0 if every node exited 0 after the reference ended."""
+    import yaml
+
+    values = config_values(args)
+    values["timing.mode"] = validate_value("timing.mode", args.timing)
+    config = Config.from_values(values)
+    out = Path(args.out) if args.out else _default_out()
+    bag = out / "bag"
+    if bag.exists():
+        raise CliError(f"{bag}: a bag already exists there: choose another --out", EXIT_USAGE)
+    (out / "logs").mkdir(parents=True, exist_ok=True)
+    use_recorder = not args.no_recorder and recorder_available()
+    if not args.no_recorder and not use_recorder:
+        print("dc-servo run: the recorder is not available yet: running without a bag", file=sys.stderr)
+    names = [n for n in NODES if use_recorder or n != "recorder"]
+    per_node: dict[str, dict[str, Any]] = {
+        "drive": {"timing.drive_state_subscribers": 4 if use_recorder else 3},
+    }
+    if use_recorder:
+        per_node["recorder"] = {RECORDER_OUTPUT_PARAM: str(bag), RECORDER_STORAGE_PARAM: args.storage}
+        # Every data topic waits for its recorder subscription before the loop starts: sample 0 is in the bag.
+        values["timing.wait_subscribers"] = 1
+    if args.timing == "lockstep":
+        for n in names:
+            if n != "drive":
+                per_node.setdefault(n, {})["use_sim_time"] = True
+    params = out / "params.yaml"
+    params.write_text(yaml.safe_dump(params_document(values, per_node), sort_keys=False), encoding="utf-8")
+    extra: dict[str, list[str]] = {}
+    for item in args.node_args:
+        node, sep, arg = item.partition("=")
+        if not sep or node not in NODES:
+            raise CliError(f"--node-arg {item!r}: expected NODE=ARG with NODE one of {', '.join(NODES)}")
+        extra.setdefault(node, []).append(arg)
+    env = ros_env(domain_id=args.domain_id)
+    env["PYTHONUNBUFFERED"] = "1"
+    sim_s = duration_s(config.reference, config.friction.vs)
+    timeout = args.timeout if args.timeout else 60.0 + (3.0 if args.timing == "realtime" else 5.0) * sim_s
+    show = not args.quiet
+    tty = sys.stderr.isatty()
+    print(
+        f"dc-servo run: {args.timing}, {config.compensation.mode} on {config.reference.name}, {sim_s:g} s, "
+        f"ROS_DOMAIN_ID={env['ROS_DOMAIN_ID']}, out {out}/",
+        file=sys.stderr,
+    )
+    children: list[Child] = []
+    start = time.monotonic()
+    failed: list[tuple[str, int]] = []
+    done = False
+    interrupted = False
+    last_shown = 0.0
+    try:
+        for n in names:
+            cmd = [*node_command(n), "--ros-args", "--params-file", str(params), *extra.get(n, [])]
+            children.append(Child(n, cmd, env, out / "logs" / f"{n}.log", args.verbose))
+        by_name = {c.name: c for c in children}
+        ref = by_name["reference"]
+        while True:
+            for c in children:
+                rc = c.poll()
+                if rc is None:
+                    continue
+                if c is ref and rc == 0:
+                    done = True
+                elif (c.name, rc) not in failed:
+                    failed.append((c.name, rc))
+            if done or failed:
+                break
+            now = time.monotonic()
+            if now - start > timeout:
+                print(f"dc-servo run: timeout after {timeout:g} s", file=sys.stderr)
+                failed.append(("timeout", -1))
+                break
+            if show and ref.progress is not None and (tty or now - last_shown >= 5.0):
+                last_shown = now
+                t, total = ref.progress
+                end = "\r" if tty else "\n"
+                sys.stderr.write(f"dc-servo run: sim time {t:8.3f} / {total:.3f} s{end}")
+                sys.stderr.flush()
+            time.sleep(0.05)
+    except KeyboardInterrupt:
+        interrupted = True
+    finally:
+        if show and tty:
+            sys.stderr.write("\n")
+        if failed or interrupted:
+            stop_children(children, grace_s=0.7, term_s=0.3)
+        else:
+            loop = [c for c in children if c.name != "recorder"]
+            stop_children(loop, grace_s=5.0)
+            stop_children([c for c in children if c.name == "recorder"], grace_s=15.0)
+        for c in children:
+            c.finish()
+    codes = {c.name: c.proc.returncode for c in children}
+    if interrupted:
+        print("dc-servo run: interrupted; nodes stopped", file=sys.stderr)
+        return 130
+    if failed:
+        for name, rc in failed:
+            if name == "timeout":
+                continue
+            print(f"dc-servo run: node {name} exited early with code {rc}", file=sys.stderr)
+            tail = by_name[name].tail()
+            if tail:
+                print(f"--- last lines of {by_name[name].log_path} ---\n{tail}", file=sys.stderr)
+        others = {n: rc for n, rc in codes.items() if n not in dict(failed)}
+        print(f"dc-servo run: failed; exit codes {others}; logs in {out}/logs/", file=sys.stderr)
+        if use_recorder and bag.exists():
+            print(f"dc-servo run: bag kept: {bag}", file=sys.stderr)
+        return 1
+    bad = {n: rc for n, rc in codes.items() if rc != 0}
+    wall = time.monotonic() - start
+    print(f"dc-servo run: reference done after {wall:.1f} s wall; exit codes {codes}", file=sys.stderr)
+    if bad:
+        print(f"dc-servo run: nodes did not stop cleanly: {bad}; logs in {out}/logs/", file=sys.stderr)
+        return 1
+    if use_recorder:
+        try:
+            from dc_servo_friction.cli.analyze import analyze_and_report
+        except ImportError:
+            print(f"bag: {bag}")
+            return 0
+        try:
+            return analyze_and_report([str(bag)], quiet=True)
+        except CliError as exc:
+            print(f"dc-servo run: cannot analyse {bag}: {exc}", file=sys.stderr)
+            return 1
+    print(f"logs: {out}/logs/ (no recorder: no bag)")
+    return 0

@@ -1,14 +1,309 @@
-"""The `drive` node (placeholder until the ROS nodes issue lands)."""
+"""The `drive` node: the simulated DC drive with LuGre friction (core.drive.DcDrive) on ROS topics.
+
+Sample k (stamp t_k = k dt) is published on ``drive/state`` at t_k; the plant then integrates
+[t_k, t_k+1] with the command answering sample k-1 held (core.engine's one period of computation
+delay; the command latch is core.timing.CommandLatch). ``drive/friction`` carries the mean
+friction torque over that period, stamped t_k (the simulated truth, for analysis only).
+
+* ``timing.mode = lockstep``: the drive integrates a period only once the command answering k-1
+  has arrived, so the run is deterministic and equals the offline engine. Two samples are in
+  flight (state k+1 is published while the controller may still answer k), which hides one round
+  trip per period. ``/clock`` carries the sample time every ``timing.clock_divider`` samples.
+  Without a command the plant does not move: lock-step needs no safe state.
+* ``timing.mode = realtime``: absolute deadlines t0 + k dt on the monotonic clock (drift free);
+  the loop sleeps in the executor until ``timing.busy_wait`` before the deadline, then spins without
+  sleeping, so a command that arrives just before the deadline is still taken. A whole missed
+  period is skipped (the plant still integrates it with the held command, so sample time stays
+  wall time) and counted. A command answering an older sample than k-1 is a deadline miss (held);
+  one older than ``timing.command_timeout`` gives 0 V and the status "SAFE STATE" until fresh
+  commands return.
+* Two publishers on ``drive/command`` (checked once per diagnostics period): reported as ERROR;
+  ``timing.multiple_publishers = safe_state`` (default) applies 0 V while it lasts, ``first_wins``
+  keeps the first command per sample (later ones for the same sample are dropped and counted).
+* Inputs: non-finite values, wrong arrays or joint name, stamps not on a sample, answering a sample
+  not yet published (future) or not newer than the last accepted (past) are dropped and counted.
+  The core clamps the voltage to ``drive.voltage_limit`` and never applies a non-finite one.
+"""
 
 from __future__ import annotations
 
 import sys
+import time
+from typing import Any
+
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+
+from dc_servo_friction.core.drive import DcDrive
+from dc_servo_friction.core.params import Config
+from dc_servo_friction.core.timing import NS_PER_S, CommandLatch, Schedule, Verdict, is_sample_stamp, sample_of, stamp_ns
+from dc_servo_friction.nodes.common import (
+    ServoNode,
+    StopFlag,
+    check_joint_state,
+    data_qos,
+    joint_state,
+    run_node,
+    set_stamp,
+    stamp_of,
+    wait_log,
+)
+
+_RING = 4096  # publish times kept for the command latency (4 s at 1 kHz)
+
+
+class DriveNode(ServoNode):
+    """DcDrive behind drive/state, drive/friction, drive/command (and /clock in lock-step)."""
+
+    def __init__(self) -> None:
+        """Create the plant at rest and the topics."""
+        super().__init__("drive")
+        cfg = self.config
+        self.dt_s = cfg.control.dt_s
+        self.lockstep = self.timing("mode") == "lockstep"
+        self.plant = DcDrive(cfg.drive, cfg.friction, self.dt_s)
+        self.latch = CommandLatch(self.dt_s, self.timing("command_timeout"))
+        qos = data_qos()
+        self.pub_state = self.data_publisher(JointState, "drive/state")
+        self.pub_friction = self.data_publisher(JointState, "drive/friction")
+        self.pub_clock = self.create_publisher(Clock, "/clock", 10) if self.lockstep else None
+        self.sub_cmd = self.create_subscription(JointState, "drive/command", self._on_command, qos)
+        self._state_msg = joint_state()
+        self._friction_msg = joint_state()
+        self._clock_msg = Clock()
+        self.k = 0  # next sample to publish
+        self.published = -1  # last published sample
+        self._pub_ns = [0] * _RING
+        self.safe = False
+        self.publishers_on_command = 0
+        self.last_verdict = Verdict.START
+        self.applied_voltage = 0.0
+        self._tick: tuple[int, int, int] | None = None  # realtime: (t0, time of the last tick, its sample) [ns]
+        for v in Verdict:
+            self.counters[f"ticks_{v.value}"] = 0
+        self.counters["deadline_misses"] = 0
+        self.counters["skipped_periods"] = 0
+        self.counters["stale_commands"] = 0
+
+    # ---- configuration ----------------------------------------------------------------------
+    def apply_config(self, config: Config) -> None:
+        """New plant parameters keep the plant's state (theta, omega, i_A, z)."""
+        old = self.plant
+        self.plant = DcDrive(config.drive, config.friction, self.dt_s)
+        self.plant.reset(old.theta, old.omega, old.current, old.z)
+        self.latch.timeout_s = self.timing("command_timeout")
+
+    # ---- inputs -----------------------------------------------------------------------------
+    def _on_command(self, msg: JointState) -> None:
+        now = time.monotonic_ns()
+        reason = check_joint_state(msg, ("effort",))
+        if reason is not None:
+            self.reject("drive/command", reason)
+            return
+        stamp = stamp_of(msg)
+        if not is_sample_stamp(stamp, self.dt_s):
+            self.reject("drive/command", f"stamp: {stamp} ns is not a sample instant k*dt")
+            return
+        j = sample_of(stamp, self.dt_s)
+        if j > self.published:
+            self.reject("drive/command", f"future: answers sample {j}, newest published is {self.published}")
+            return
+        if not self.latch.offer(j, float(msg.effort[0])):
+            what = "duplicate" if j == self.latch.newest_k else "past"
+            self.reject("drive/command", f"{what}: answers sample {j}, already have {self.latch.newest_k}")
+            return
+        if self.published - j < _RING:
+            self.stat("command_latency").add((now - self._pub_ns[j % _RING]) / NS_PER_S)
+
+    # ---- outputs ----------------------------------------------------------------------------
+    def _publish_state(self, k: int) -> None:
+        p = self.plant
+        m = self._state_msg
+        set_stamp(m, stamp_ns(k, self.dt_s))
+        m.position, m.velocity, m.effort = [p.theta], [p.omega], [p.current]
+        self._pub_ns[k % _RING] = time.monotonic_ns()
+        self.published = k
+        self.pub_state.publish(m)
+
+    def _publish_friction(self, k: int) -> None:
+        m = self._friction_msg
+        set_stamp(m, stamp_ns(k, self.dt_s))
+        m.effort = [self.plant.friction_torque]
+        self.pub_friction.publish(m)
+
+    def _advance(self, k: int) -> None:
+        """Latch the command for [t_k, t_k+1] and integrate the plant over it."""
+        blocked = self.publishers_on_command > 1 and self.timing("multiple_publishers") == "safe_state"
+        u, verdict = self.latch.latch(k, blocked)
+        self.counters[f"ticks_{verdict.value}"] += 1
+        if verdict in (Verdict.LATE, Verdict.SAFE):
+            self.counters["deadline_misses"] += 1
+        if verdict is Verdict.SAFE:
+            self.counters["stale_commands"] += 1
+        safe = verdict in (Verdict.SAFE, Verdict.BLOCKED)
+        if safe != self.safe:
+            self.safe = safe
+            if safe:
+                self.get_logger().warning(f"SAFE STATE at sample {k}: 0 V ({self._why_safe(verdict)})")
+            else:
+                self.get_logger().info(f"fresh commands at sample {k}: leaving the safe state")
+        self.last_verdict = verdict
+        self.plant.step(u)
+        self.applied_voltage = self.plant.applied_voltage
+        self.samples += 1
+
+    def _why_safe(self, verdict: Verdict) -> str:
+        if verdict is Verdict.BLOCKED:
+            return f"{self.publishers_on_command} publishers on drive/command"
+        return f"newest command older than timing.command_timeout = {self.timing('command_timeout')} s"
+
+    # ---- housekeeping -----------------------------------------------------------------------
+    def _housekeeping(self, now: int) -> None:
+        if now - self._diag_last_ns >= self.timing("diagnostics_period") * NS_PER_S:
+            n = self.sub_cmd.get_publisher_count()
+            if n > 1 and n != self.publishers_on_command:
+                self.get_logger().error(
+                    f"{n} publishers on drive/command (two controllers?): "
+                    f"behaviour timing.multiple_publishers = {self.timing('multiple_publishers')}"
+                )
+            self.publishers_on_command = n
+            self.maybe_publish_diagnostics(now)
+
+    def status(self) -> tuple[int, str]:
+        """ERROR for two publishers, WARN in the safe state, OK otherwise."""
+        if self.publishers_on_command > 1:
+            return 2, f"{self.publishers_on_command} publishers on drive/command"
+        if self.safe:
+            return 1, "SAFE STATE: 0 V, no fresh command"
+        return 0, "running"
+
+    def extra_values(self) -> dict[str, str]:
+        """Drive state for diagnostics."""
+        return {
+            "mode": str(self.timing("mode")),
+            "sample": str(self.published),
+            "safe_state": str(self.safe).lower(),
+            "applied_voltage_v": f"{self.applied_voltage:.6g}",
+            "last_verdict": self.last_verdict.value,
+            "command_publishers": str(self.publishers_on_command),
+            **self._drift(),
+        }
+
+    def _drift(self) -> dict[str, str]:
+        """Wall time minus sample time elapsed at the last real-time tick [ms] (drift-free: < 1 period)."""
+        if self._tick is None:
+            return {}
+        t0, at, k = self._tick
+        return {"drift_ms": f"{(at - t0 - stamp_ns(k, self.dt_s)) / 1e6:.4f}"}
+
+    # ---- loops ------------------------------------------------------------------------------
+    def _wait_for_peers(self, executor: Any, stop: StopFlag) -> None:
+        want = int(self.timing("drive_state_subscribers"))
+        last = 0
+        while not stop:
+            what = []
+            n_sub = self.pub_state.get_subscription_count()
+            if n_sub < want:
+                what.append(f"drive/state subscribers {n_sub}/{want}")
+            what += [w for w in self.unmatched_publishers() if not w.startswith("drive/state ")]
+            n_pub = self.sub_cmd.get_publisher_count()
+            if n_pub < 1:
+                what.append("a publisher on drive/command (the controller)")
+            if not what:
+                break
+            last = wait_log(self, what, last, self.timing("peer_log_period"))
+            executor.spin_once(timeout_sec=0.05)
+        self.publishers_on_command = self.sub_cmd.get_publisher_count()
+        end = time.monotonic_ns() + int(self.timing("settle") * NS_PER_S)
+        while not stop and time.monotonic_ns() < end:
+            executor.spin_once(timeout_sec=0.02)
+        self.get_logger().info(f"peers up: starting {self.timing('mode')} at {self.config.control.rate_hz:g} Hz")
+
+    def loop(self, executor: Any, stop: StopFlag) -> int:
+        """Wait for the peers, then run the selected timing mode until stopped."""
+        self._wait_for_peers(executor, stop)
+        self.started_ns = time.monotonic_ns()
+        if self.lockstep:
+            self._run_lockstep(executor, stop)
+        else:
+            self._run_realtime(executor, stop)
+        return 0
+
+    def _run_lockstep(self, executor: Any, stop: StopFlag) -> None:
+        spin = executor.spin_once
+        divider = int(self.timing("clock_divider"))
+        log_period = self.timing("peer_log_period")
+        self._publish_state(0)
+        k = 0
+        while not stop:
+            if k > 0 and (self.latch.newest_k is None or self.latch.newest_k < k - 1):
+                waited = time.monotonic_ns()
+                last = waited
+                while not stop and (self.latch.newest_k is None or self.latch.newest_k < k - 1):
+                    spin(timeout_sec=0.05)
+                    now = time.monotonic_ns()
+                    if now - waited > 0.5 * NS_PER_S:
+                        last = wait_log(self, [f"drive/command answering sample {k - 1}"], last, log_period)
+                        self._housekeeping(now)
+                if stop:
+                    break
+            self._advance(k)
+            self._publish_state(k + 1)
+            self._publish_friction(k)
+            k += 1
+            if self.pub_clock is not None and k % divider == 0:
+                t = stamp_ns(k, self.dt_s)
+                self._clock_msg.clock.sec, self._clock_msg.clock.nanosec = divmod(t, NS_PER_S)
+                self.pub_clock.publish(self._clock_msg)
+            if (k & 63) == 0:
+                self._housekeeping(time.monotonic_ns())
+        self.k = k
+
+    def _run_realtime(self, executor: Any, stop: StopFlag) -> None:
+        spin = executor.spin_once
+        dt_s = self.dt_s
+        busy_ns = int(self.timing("busy_wait") * NS_PER_S)
+        # Non-critical work of sample k (friction, diagnostics) waits until the command answering k
+        # is in, or until this long before the next deadline: it never delays the round trip.
+        late_work_ns = busy_ns + int(0.3 * dt_s * NS_PER_S)
+        sched = Schedule(time.monotonic_ns() + int(0.01 * NS_PER_S), dt_s)
+        jitter = self.stat("jitter")
+        k = 0
+        chores = -1  # sample whose friction is still to publish
+        while not stop:
+            deadline = sched.deadline(k)
+            while True:
+                now = time.monotonic_ns()
+                rem = deadline - now
+                if chores >= 0 and (rem < late_work_ns or (self.latch.newest_k or -1) >= chores):
+                    self._publish_friction(chores)
+                    chores = -1
+                    self._housekeeping(now)
+                    continue
+                if rem <= 0:
+                    break
+                spin(timeout_sec=(rem - busy_ns) / NS_PER_S if rem > busy_ns else 0.0)
+            skip = sched.overdue(k, now)
+            for _ in range(skip):  # whole periods missed: integrate them unpublished, stay aligned
+                self._advance(k)
+                k += 1
+            if skip:
+                self.counters["skipped_periods"] += skip
+                now = time.monotonic_ns()
+            jitter.add((now - sched.deadline(k)) / NS_PER_S)
+            self._tick = (sched.t0_ns, now, k)
+            # Publish sample k first (latency); the latch then takes the newest command received by
+            # the deadline (no callback runs in between) for [t_k, t_k+1].
+            self._publish_state(k)
+            self._advance(k)
+            chores = k
+            k += 1
+        self.k = k
 
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of `ros2 run dc_servo_friction drive`."""
-    print("drive: not implemented yet", file=sys.stderr)
-    return 2
+    return run_node("drive", DriveNode, argv)
 
 
 if __name__ == "__main__":

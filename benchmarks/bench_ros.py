@@ -1,0 +1,209 @@
+"""Benchmark of the ROS system: five node processes, real time at 1 kHz and lock-step throughput.
+
+    .venv/bin/python benchmarks/bench_ros.py                 # 60 s real time + 10 s (sim) lock-step
+    .venv/bin/python benchmarks/bench_ros.py --quick         # 10 s real time + 5 s lock-step (make bench)
+    .venv/bin/python benchmarks/bench_ros.py --duration 600  # soak: RSS growth per node
+
+Real time (all five processes: recorder, model, controller, reference, drive):
+* in time: fraction of the drive's ticks whose command (answering the previous sample) had arrived
+  by the deadline (target >= 99 %); misses, safe-state ticks and skipped periods;
+* command latency (drive: publish of sample k -> arrival of the command answering k) p50/p99/max;
+* achieved rate (published samples per wall second) and drift (wall time elapsed minus sample
+  time elapsed at the end of the run);
+Lock-step: periods per wall second (target >= 1000).
+Per node: peak RSS (VmHWM) and CPU (% of one core) from /proc; RSS growth over the run.
+
+Every process runs with ros_env(force_localhost=True) in a domain of its own. Prints a markdown
+table and a JSON blob (``--json FILE`` also writes it).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from dc_servo_friction.cli.run import STOP_ORDER, node_command, params_document, recorder_available
+from dc_servo_friction.rosenv import pick_domain_id, ros_env
+
+CLK_TCK = os.sysconf("SC_CLK_TCK")
+
+
+def _proc_stats(pid: int) -> dict[str, float]:
+    out: dict[str, float] = {}
+    try:
+        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+            if line.startswith(("VmHWM:", "VmRSS:")):
+                out[line.split(":")[0]] = float(line.split()[1]) / 1024.0  # MiB
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        out["cpu_s"] = (int(fields[11]) + int(fields[12])) / CLK_TCK
+    except (OSError, IndexError, ValueError):
+        pass
+    return out
+
+
+def _timing_json(log: Path) -> dict[str, Any]:
+    for line in log.read_text(errors="replace").splitlines():
+        if line.startswith("TIMING_JSON "):
+            return dict(json.loads(line[len("TIMING_JSON ") :]))
+    return {}
+
+
+def run_system(mode: str, duration_s: float, tmp: Path, recorder: bool) -> dict[str, Any]:
+    """Run the five (or four) nodes for one reference of ``duration_s``; return the measurements."""
+    names = (["recorder"] if recorder else []) + ["model", "controller", "reference", "drive"]
+    values = {"timing.mode": mode, "reference.duration": duration_s, "timing.wait_subscribers": 1 if recorder else 0}
+    per_node: dict[str, dict[str, Any]] = {"drive": {"timing.drive_state_subscribers": 4 if recorder else 3}}
+    if recorder:
+        per_node["recorder"] = {"output": str(tmp / f"bag-{mode}"), "storage": "mcap"}
+    params = tmp / f"params-{mode}.yaml"
+    params.write_text(yaml.safe_dump(params_document(values, per_node), sort_keys=False))
+    env = ros_env(domain_id=pick_domain_id(salt=hash(mode) % 50), force_localhost=True)
+    env["PYTHONUNBUFFERED"] = "1"
+    procs: dict[str, subprocess.Popen[bytes]] = {}
+    logs: dict[str, Path] = {}
+    started = time.monotonic()
+    for n in names:
+        logs[n] = tmp / f"{mode}-{n}.log"
+        procs[n] = subprocess.Popen(  # noqa: S603
+            [*node_command(n), "--ros-args", "--params-file", str(params)],
+            env=env, stdin=subprocess.DEVNULL, stdout=logs[n].open("wb"), stderr=subprocess.STDOUT,
+        )
+    rss_first: dict[str, float] = {}
+    deadline = started + 120.0 + 3.0 * duration_s
+    while procs["reference"].poll() is None:
+        if time.monotonic() > deadline or any(p.poll() is not None for n, p in procs.items() if n != "reference"):
+            break
+        time.sleep(0.5)
+        now = time.monotonic()
+        if not rss_first and now - started > 10.0:  # after start-up (imports, discovery)
+            rss_first = {n: _proc_stats(p.pid).get("VmRSS", float("nan")) for n, p in procs.items()}
+    wall = time.monotonic() - started
+    stats = {n: _proc_stats(p.pid) for n, p in procs.items()}
+    for group in (("drive", "controller", "model", "reference"), ("recorder",)):
+        for n in STOP_ORDER:
+            if n in group and n in procs and procs[n].poll() is None:
+                procs[n].send_signal(signal.SIGINT)
+        for n in group:
+            if n in procs:
+                try:
+                    procs[n].wait(timeout=20.0)
+                except subprocess.TimeoutExpired:
+                    procs[n].kill()
+                    procs[n].wait()
+    codes = {n: p.returncode for n, p in procs.items()}
+    reports = {n: _timing_json(logs[n]) for n in names}
+    nodes = {}
+    for n in names:
+        s = stats[n]
+        nodes[n] = {
+            "peak_rss_mib": round(s.get("VmHWM", float("nan")), 1),
+            "rss_growth_pct": round(100.0 * (s.get("VmRSS", 0) / rss_first[n] - 1.0), 1) if rss_first.get(n) else None,
+            "cpu_pct_of_core": round(100.0 * s.get("cpu_s", 0.0) / wall, 1),
+            "exit_code": codes[n],
+        }
+    d = reports.get("drive", {})
+    c = d.get("counters", {})
+    ticks = sum(v for k, v in c.items() if k.startswith("ticks_") and k != "ticks_start")
+    lat = d.get("command_latency_s", {})
+    res: dict[str, Any] = {
+        "mode": mode,
+        "duration_s": duration_s,
+        "wall_s": round(wall, 2),
+        "drive_samples": d.get("samples"),
+        "drive_loop_wall_s": d.get("wall_s"),
+        "nodes": nodes,
+        "exit_codes": codes,
+    }
+    if mode == "realtime":
+        res.update(
+            in_time_fraction=round(c.get("ticks_in_time", 0) / ticks, 5) if ticks else None,
+            deadline_misses=c.get("deadline_misses"),
+            safe_state_ticks=c.get("ticks_safe"),
+            skipped_periods=c.get("skipped_periods"),
+            command_latency_ms={k: round(lat[k] * 1e3, 3) for k in ("p50", "p99", "max") if k in lat},
+            jitter_ms={k: round(v * 1e3, 3) for k, v in d.get("jitter_s", {}).items() if k != "n"},
+            achieved_rate_hz=round((d.get("samples", 0) - c.get("skipped_periods", 0)) / d["wall_s"], 1)
+            if d.get("wall_s") else None,
+            drift_ms=d.get("drift_ms"),
+        )
+    else:
+        res["lockstep_periods_per_wall_s"] = round(d["samples"] / d["wall_s"], 1) if d.get("wall_s") else None
+    return res
+
+
+def table(results: list[dict[str, Any]]) -> str:
+    """Markdown table of the figures."""
+    rt = next((r for r in results if r["mode"] == "realtime"), None)
+    ls = next((r for r in results if r["mode"] == "lockstep"), None)
+    lines = ["| figure | value | target |", "| --- | --- | --- |"]
+    if rt:
+        lat = rt["command_latency_ms"]
+        frac = rt["in_time_fraction"]
+        lines += [
+            f"| real time: run | {rt['duration_s']:g} s at 1 kHz, {len(rt['nodes'])} processes | |",
+            f"| commands in time | {100 * frac:.2f} % | >= 99 % |" if frac is not None else "| in time | - | |",
+            f"| deadline misses / safe-state ticks / skipped periods | {rt['deadline_misses']} / "
+            f"{rt['safe_state_ticks']} / {rt['skipped_periods']} | |",
+            f"| command latency p50 / p99 / max | {lat.get('p50')} / {lat.get('p99')} / {lat.get('max')} ms | < 1 ms |",
+            f"| tick jitter p50 / p99 / max | {rt['jitter_ms'].get('p50')} / {rt['jitter_ms'].get('p99')} / "
+            f"{rt['jitter_ms'].get('max')} ms | |",
+            f"| achieved rate | {rt['achieved_rate_hz']} Hz | 1000 Hz |",
+            f"| drift (wall - sample time at the end) | {rt['drift_ms']} ms | < 1 period |",
+        ]
+    if ls:
+        lines.append(f"| lock-step periods per wall second | {ls['lockstep_periods_per_wall_s']} | >= 1000 |")
+    for r in results:
+        for n, s in r["nodes"].items():
+            growth = "" if s["rss_growth_pct"] is None else f", RSS growth {s['rss_growth_pct']} %"
+            lines.append(
+                f"| {r['mode']} {n}: peak RSS, CPU | {s['peak_rss_mib']} MiB, {s['cpu_pct_of_core']} % of a core"
+                f"{growth} (exit {s['exit_code']}) | |"
+            )
+    return "\n".join(lines)
+
+
+def main() -> int:
+    """Run the benchmark and print the table and the JSON."""
+    parser = argparse.ArgumentParser(description=__doc__.split("\n", 1)[0])
+    parser.add_argument("--duration", type=float, default=60.0, help="real-time run length [s] (default 60)")
+    parser.add_argument("--lockstep-duration", type=float, default=10.0, help="lock-step sim time [s] (default 10)")
+    parser.add_argument("--quick", action="store_true", help="10 s real time, 5 s lock-step")
+    parser.add_argument("--no-recorder", action="store_true", help="four processes (no bag)")
+    parser.add_argument("--skip-lockstep", action="store_true")
+    parser.add_argument("--skip-realtime", action="store_true")
+    parser.add_argument("--json", metavar="FILE")
+    args = parser.parse_args()
+    if args.quick:
+        args.duration, args.lockstep_duration = 10.0, 5.0
+    recorder = not args.no_recorder and recorder_available()
+    results = []
+    with tempfile.TemporaryDirectory(prefix="bench_ros_") as tmpdir:
+        tmp = Path(tmpdir)
+        load = os.getloadavg()
+        if not args.skip_realtime:
+            print(f"real time: {args.duration:g} s ...", file=sys.stderr)
+            results.append(run_system("realtime", args.duration, tmp, recorder))
+        if not args.skip_lockstep:
+            print(f"lock-step: {args.lockstep_duration:g} s of sample time ...", file=sys.stderr)
+            results.append(run_system("lockstep", args.lockstep_duration, tmp, recorder))
+    print(table(results))
+    doc = {"load_average_before": [round(x, 2) for x in load], "cpus": os.cpu_count(), "results": results}
+    text = json.dumps(doc, indent=2)
+    print("\n```json\n" + text + "\n```")
+    if args.json:
+        Path(args.json).write_text(text + "\n")
+    return 0 if all(c == 0 for r in results for c in r["exit_codes"].values()) else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

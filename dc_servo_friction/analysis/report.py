@@ -1,0 +1,411 @@
+"""Analysis of recorded runs: per-bag metrics, loop timing, and a comparison table (no rclpy).
+
+`dc-servo analyze` and `dc-servo run` call :func:`analyze_bags` and print :func:`format_report`.
+Tracking metrics come from :func:`dc_servo_friction.analysis.metrics.compute` on the signals
+aligned by header stamp (:func:`dc_servo_friction.analysis.bagio.read_bag`). Loop timing comes from
+two independent sources:
+
+* the bag itself: the recorder's receive time of ``drive/state`` gives the achieved sample rate,
+  and the receive time of the ``drive/command`` answering the same stamp minus that of the state
+  gives the state-to-command latency as the recorder saw it (missing and late commands counted);
+* the ``diagnostics`` topic: every numeric key/value pair each node publishes is summarised
+  (last, min, max); keys that name a rate, misses or latency are shown in the text report.
+
+Offline-engine bags have neither (their log time is the stamp); their loop statistics are None.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from dc_servo_friction.analysis.bagio import RunData, read_bag
+from dc_servo_friction.analysis.metrics import Metrics, compute
+from dc_servo_friction.core.schema import SPECS
+
+
+@dataclass(frozen=True)
+class KeyStats:
+    """Summary of one numeric diagnostics key of one node.
+
+    Attributes:
+        last: Last published value.
+        minimum: Smallest value.
+        maximum: Largest value.
+        count: Number of messages carrying the key.
+    """
+
+    last: float
+    minimum: float
+    maximum: float
+    count: int
+
+
+@dataclass(frozen=True)
+class LoopStats:
+    """Loop timing of a ROS run.
+
+    Attributes:
+        achieved_rate_hz: Samples per second of wall time, from drive/state receive times [Hz].
+        nominal_rate_hz: control.rate_hz of the run [Hz].
+        interval_p50_ms: Median receive interval of drive/state [ms].
+        interval_p99_ms: 99th percentile of that interval [ms].
+        interval_max_ms: Largest receive interval [ms].
+        latency_p50_ms: Median state-to-command latency seen by the recorder [ms].
+        latency_p90_ms: 90th percentile of that latency [ms].
+        latency_p99_ms: 99th percentile [ms].
+        latency_max_ms: Largest latency [ms].
+        missing_commands: drive/state samples without a drive/command of the same stamp.
+        late_commands: Commands received more than one period after their state (real-time runs;
+            -1 otherwise: a lock-step loop has no deadline).
+        diagnostics: Per node (status name), numeric key -> :class:`KeyStats`.
+        diagnostics_messages: Number of diagnostics statuses in the bag.
+        worst_level: Highest diagnostics level seen (0 OK, 1 WARN, 2 ERROR, 3 STALE; -1 none).
+    """
+
+    achieved_rate_hz: float
+    nominal_rate_hz: float
+    interval_p50_ms: float
+    interval_p99_ms: float
+    interval_max_ms: float
+    latency_p50_ms: float
+    latency_p90_ms: float
+    latency_p99_ms: float
+    latency_max_ms: float
+    missing_commands: int
+    late_commands: int
+    diagnostics: dict[str, dict[str, KeyStats]] = field(default_factory=dict)
+    diagnostics_messages: int = 0
+    worst_level: int = -1
+
+    def as_dict(self) -> dict[str, Any]:
+        """Plain dict for JSON."""
+        out: dict[str, Any] = {k: v for k, v in self.__dict__.items() if k != "diagnostics"}
+        out["diagnostics"] = {
+            node: {key: stats.__dict__ for key, stats in keys.items()} for node, keys in self.diagnostics.items()
+        }
+        return out
+
+
+@dataclass
+class BagReport:
+    """Analysis of one bag.
+
+    Attributes:
+        path: The bag.
+        label: Short name: the compensation mode, or the bag's directory name.
+        compensation_mode: From the bag's custom_data ("unknown" if absent).
+        timing_mode: ``offline``, ``lockstep``, ``realtime`` or ``unknown``.
+        reference: reference.* parameters of the run ({} if unknown).
+        kp_v_per_rad: P gain used [V/rad] (NaN if unknown).
+        metrics: Tracking metrics.
+        loop: Loop timing (None for offline bags and bags without timing information).
+        counts: Messages per contract topic.
+        truncated: True if the recording did not finish.
+        warnings: Notes from reading the bag.
+        ratio_rms: RMS error of the ``none`` bag / this bag's (NaN without a baseline).
+        ratio_max: Max error of the ``none`` bag / this bag's.
+    """
+
+    path: str
+    label: str
+    compensation_mode: str
+    timing_mode: str
+    reference: dict[str, Any]
+    kp_v_per_rad: float
+    metrics: Metrics
+    loop: LoopStats | None
+    counts: dict[str, int]
+    truncated: bool = False
+    warnings: list[str] = field(default_factory=list)
+    ratio_rms: float = math.nan
+    ratio_max: float = math.nan
+
+    def as_dict(self) -> dict[str, Any]:
+        """Plain dict for JSON (NaN kept as NaN; json.dumps writes it as NaN)."""
+        return {
+            "bag": self.path,
+            "label": self.label,
+            "compensation_mode": self.compensation_mode,
+            "timing_mode": self.timing_mode,
+            "reference": self.reference,
+            "kp_v_per_rad": self.kp_v_per_rad,
+            **self.metrics.as_dict(),
+            "improvement_rms_vs_none": self.ratio_rms,
+            "improvement_max_vs_none": self.ratio_max,
+            "loop": self.loop.as_dict() if self.loop is not None else None,
+            "counts": self.counts,
+            "truncated": self.truncated,
+            "warnings": self.warnings,
+        }
+
+
+def _pct(x: np.ndarray, q: float) -> float:
+    return float(np.percentile(x, q)) if x.size else math.nan
+
+
+def _number(text: str) -> float | None:
+    try:
+        value = float(text.strip().split()[0]) if text.strip() else None
+    except (ValueError, IndexError):
+        return None
+    return value if value is not None and math.isfinite(value) else None
+
+
+def diagnostics_summary(run: RunData) -> dict[str, dict[str, KeyStats]]:
+    """Summarise every numeric key/value pair of every node's diagnostics status."""
+    series: dict[str, dict[str, list[float]]] = {}
+    for d in run.diagnostics:
+        for key, text in d.values.items():
+            value = _number(text)
+            if value is not None:
+                series.setdefault(d.name, {}).setdefault(key, []).append(value)
+    return {
+        node: {key: KeyStats(vals[-1], min(vals), max(vals), len(vals)) for key, vals in keys.items()}
+        for node, keys in series.items()
+    }
+
+
+def loop_statistics(run: RunData, nominal_rate_hz: float) -> LoopStats | None:
+    """Loop timing from the bag's receive times and diagnostics (None for offline bags)."""
+    if run.timing_mode == "offline" or ("drive/state" not in run.receive_ns and not run.diagnostics):
+        return None
+    state = run.receive_ns.get("drive/state", np.empty(0, dtype=np.int64))
+    command = run.receive_ns.get("drive/command", np.full(state.size, -1, dtype=np.int64))
+    have_state = state >= 0
+    rs = state[have_state]
+    intervals = np.diff(rs) * 1.0e-6 if rs.size > 1 else np.empty(0)
+    span_s = (rs[-1] - rs[0]) * 1.0e-9 if rs.size > 1 else 0.0
+    rate = (rs.size - 1) / span_s if span_s > 0 else math.nan
+    both = have_state & (command >= 0)
+    latency = (command[both] - state[both]) * 1.0e-6
+    period_ms = 1.0e3 / nominal_rate_hz if nominal_rate_hz > 0 else math.inf
+    levels = [d.level for d in run.diagnostics]
+    return LoopStats(
+        achieved_rate_hz=rate,
+        nominal_rate_hz=nominal_rate_hz,
+        interval_p50_ms=_pct(intervals, 50),
+        interval_p99_ms=_pct(intervals, 99),
+        interval_max_ms=float(intervals.max()) if intervals.size else math.nan,
+        latency_p50_ms=_pct(latency, 50),
+        latency_p90_ms=_pct(latency, 90),
+        latency_p99_ms=_pct(latency, 99),
+        latency_max_ms=float(latency.max()) if latency.size else math.nan,
+        missing_commands=int((have_state & (command < 0)).sum()),
+        late_commands=int((latency > period_ms).sum()) if run.timing_mode == "realtime" else -1,
+        diagnostics=diagnostics_summary(run),
+        diagnostics_messages=len(run.diagnostics),
+        worst_level=max(levels) if levels else -1,
+    )
+
+
+def trim_to_reference(run: RunData) -> RunData:
+    """The samples from the first to the last reference sample (the experiment proper).
+
+    A ROS run's drive keeps sampling, at rest on the last reference value, until it is stopped after
+    the reference ended; those samples are not part of the experiment. A note says how many were cut.
+    """
+    ref = run.signals.get("reference")
+    if ref is None or run.stamp_ns.size == 0:
+        return run
+    have = np.flatnonzero(np.isfinite(ref))
+    if have.size == 0:
+        return run
+    keep = np.zeros(run.stamp_ns.size, dtype=bool)
+    keep[have[0] : have[-1] + 1] = True
+    cut = int(run.stamp_ns.size - keep.sum())
+    if cut == 0:
+        return run
+    out = run.select(keep)
+    out.warnings.append(f"{cut} drive samples outside the reference's time span are not analysed")
+    return out
+
+
+def analyze_run(run: RunData) -> BagReport:
+    """Metrics and loop statistics of one bag read by :func:`read_bag` (see :func:`trim_to_reference`)."""
+    cfg = run.config()
+    stuck = cfg.analysis.stuck_velocity if cfg is not None else float(SPECS["analysis.stuck_velocity"].default)  # type: ignore[arg-type]
+    sig = run.signals
+    needed = ("reference", "reference_velocity", "theta", "omega")
+    nan = np.full(run.stamp_ns.size, math.nan)
+    signals = {k: sig.get(k, nan) for k in needed}
+    signals.update({k: v for k, v in sig.items() if k not in needed})
+    metrics = compute(
+        signals,
+        stuck,
+        voltage_limit=cfg.drive.voltage_limit if cfg is not None else None,
+        current_limit=cfg.drive.current_limit if cfg is not None else None,
+        dt_s=run.period_s,
+    )
+    gain = run.custom_json("gain")
+    kp = float(gain["kp"]) if isinstance(gain, dict) and "kp" in gain else math.nan
+    mode = run.custom_data.get("compensation_mode", "unknown")
+    reference = run.custom_json("reference")
+    rate = cfg.control.rate_hz if cfg is not None else (1.0 / run.period_s if run.period_s > 0 else math.nan)
+    return BagReport(
+        path=str(run.path),
+        label=mode if mode != "unknown" else run.path.name,
+        compensation_mode=mode,
+        timing_mode=run.timing_mode,
+        reference=reference if isinstance(reference, dict) else {},
+        kp_v_per_rad=kp,
+        metrics=metrics,
+        loop=loop_statistics(run, rate),
+        counts=dict(run.counts),
+        truncated=run.truncated,
+        warnings=list(run.warnings),
+    )
+
+
+def set_baseline(reports: Sequence[BagReport]) -> BagReport | None:
+    """Fill the improvement ratios of every report against the ``none`` bag.
+
+    The baseline is the first ``none`` bag with the same reference as the report if there is one,
+    else the first ``none`` bag. Returns the baseline used for the first report (None if no bag
+    ran without compensation).
+    """
+    nones = [r for r in reports if r.compensation_mode == "none"]
+    if not nones:
+        return None
+    for r in reports:
+        base = next((b for b in nones if b.reference == r.reference), nones[0])
+        m, bm = r.metrics, base.metrics
+        r.ratio_rms = bm.rms_error_rad / m.rms_error_rad if m.rms_error_rad > 0 else math.nan
+        r.ratio_max = bm.max_error_rad / m.max_error_rad if m.max_error_rad > 0 else math.nan
+    return nones[0]
+
+
+def analyze_bags(
+    paths: Sequence[str],
+    *,
+    allow_truncated: bool = False,
+    namespace: str | None = None,
+    progress: Callable[[str, float], None] | None = None,
+) -> tuple[list[BagReport], list[RunData]]:
+    """Read and analyse bags; ratios against the ``none`` bag are filled in.
+
+    Args:
+        paths: Bags (directories or storage files).
+        allow_truncated: Analyse what an unfinished recording holds instead of refusing it.
+        namespace: Namespace of the contract topics (default: the only one present).
+        progress: Called with (bag, fraction read).
+
+    Raises:
+        BagError: A bag cannot be read (one-line message).
+    """
+    runs: list[RunData] = []
+    for path in paths:
+        cb = (lambda f, p=path: progress(p, f)) if progress is not None else None
+        runs.append(
+            read_bag(
+                path,
+                namespace=namespace,
+                allow_truncated=allow_truncated,
+                require=("reference", "drive/state"),
+                progress=cb,
+            )
+        )
+    runs = [trim_to_reference(run) for run in runs]
+    reports = [analyze_run(run) for run in runs]
+    set_baseline(reports)
+    return reports, runs
+
+
+def _fmt(x: float, spec: str = ".3e") -> str:
+    return "-" if not math.isfinite(x) else format(x, spec)
+
+
+def _ratio(x: float) -> str:
+    return "-" if not math.isfinite(x) else f"{x:.1f}x"
+
+
+def _timing_keys(keys: dict[str, KeyStats]) -> list[str]:
+    words = ("rate", "miss", "latency", "jitter", "overrun", "stale", "reject", "drop")
+    return [k for k in keys if any(w in k.lower() for w in words)]
+
+
+def format_bag(r: BagReport) -> str:
+    """Multi-line text report of one bag."""
+    m = r.metrics
+    ref = r.reference
+    ref_text = f"{ref.get('name', '?')} A = {ref.get('amplitude', math.nan):g} rad" if ref else "unknown"
+    lines = [
+        f"{r.path}: mode {r.compensation_mode}, timing {r.timing_mode}, reference {ref_text}, "
+        f"Kp {_fmt(r.kp_v_per_rad, '.4g')} V/rad, {m.samples} samples ({_fmt(m.duration_s, '.3f')} s)"
+        + (" [TRUNCATED]" if r.truncated else ""),
+        f"  tracking error   RMS {_fmt(m.rms_error_rad)} rad   max {_fmt(m.max_error_rad)} rad   "
+        f"final {_fmt(m.final_error_rad)} rad",
+        f"  vs no-load model RMS {_fmt(m.model_rms_error_rad)} rad   max {_fmt(m.model_max_error_rad)} rad   "
+        f"(model's own tracking RMS {_fmt(m.model_tracking_rms_rad)} rad)",
+        f"  stuck            {_fmt(m.stuck_time_s, '.4f')} s ({_fmt(100 * m.stuck_fraction, '.1f')} %)   "
+        f"saturated {_fmt(m.saturated_time_s, '.4f')} s ({_fmt(100 * m.saturated_fraction, '.1f')} %)",
+        f"  effort           u_comp RMS {_fmt(m.compensation_rms_v)} V   max {_fmt(m.compensation_max_v)} V   "
+        f"u_A RMS {_fmt(m.voltage_rms_v)} V   max {_fmt(m.voltage_max_v)} V",
+    ]
+    if math.isfinite(r.ratio_rms):
+        lines.append(f"  vs none          RMS {_ratio(r.ratio_rms)}   max {_ratio(r.ratio_max)}")
+    loop = r.loop
+    if loop is not None:
+        lines.append(
+            f"  loop             {_fmt(loop.achieved_rate_hz, '.1f')} Hz achieved (nominal "
+            f"{_fmt(loop.nominal_rate_hz, '.0f')} Hz), interval p50 {_fmt(loop.interval_p50_ms, '.3f')} ms "
+            f"p99 {_fmt(loop.interval_p99_ms, '.3f')} ms max {_fmt(loop.interval_max_ms, '.3f')} ms"
+        )
+        lines.append(
+            f"  state->command   latency p50 {_fmt(loop.latency_p50_ms, '.3f')} ms "
+            f"p90 {_fmt(loop.latency_p90_ms, '.3f')} ms p99 {_fmt(loop.latency_p99_ms, '.3f')} ms "
+            f"max {_fmt(loop.latency_max_ms, '.3f')} ms; "
+            f"{loop.missing_commands} missing"
+            + (f", {loop.late_commands} late (> 1 period)" if loop.late_commands >= 0 else "")
+        )
+        if loop.diagnostics:
+            lines.append(f"  diagnostics      {loop.diagnostics_messages} statuses, worst level {loop.worst_level}")
+            for node, keys in sorted(loop.diagnostics.items()):
+                shown = _timing_keys(keys) or list(keys)[:6]
+                text = ", ".join(f"{k} {keys[k].last:.4g} (max {keys[k].maximum:.4g})" for k in shown)
+                lines.append(f"    {node}: {text}")
+        elif loop.diagnostics_messages == 0:
+            lines.append("  diagnostics      none in this bag")
+    for w in r.warnings:
+        lines.append(f"  note: {w}")
+    return "\n".join(lines)
+
+
+def comparison_table(reports: Sequence[BagReport]) -> str:
+    """One table of several bags with improvement ratios against the ``none`` bag."""
+    head = (
+        f"{'bag':<28} {'mode':<18} {'timing':<9} {'RMS e [rad]':>11} {'max e [rad]':>11} {'final e':>10} "
+        f"{'RMS vs none':>11} {'max vs none':>11} {'dev. model':>10} {'stuck [s]':>9} {'sat [s]':>8} "
+        f"{'u_comp RMS':>10} {'rate [Hz]':>9} {'lat p99':>8}"
+    )
+    lines = [head, "-" * len(head)]
+    for r in reports:
+        m = r.metrics
+        name = r.path.rstrip("/").rsplit("/", 1)[-1]
+        name = name if len(name) <= 28 else "..." + name[-25:]
+        rate = r.loop.achieved_rate_hz if r.loop is not None else math.nan
+        lat = r.loop.latency_p99_ms if r.loop is not None else math.nan
+        lines.append(
+            f"{name:<28} {r.compensation_mode:<18} {r.timing_mode:<9} {_fmt(m.rms_error_rad, '11.3e')} "
+            f"{_fmt(m.max_error_rad, '11.3e')} {_fmt(m.final_error_rad, '10.2e')} {_ratio(r.ratio_rms):>11} "
+            f"{_ratio(r.ratio_max):>11} {_fmt(m.model_rms_error_rad, '10.2e')} {_fmt(m.stuck_time_s, '9.4f')} "
+            f"{_fmt(m.saturated_time_s, '8.4f')} {_fmt(m.compensation_rms_v, '10.3e')} {_fmt(rate, '9.1f'):>9} "
+            f"{_fmt(lat, '8.3f'):>8}"
+        )
+    if not any(r.compensation_mode == "none" for r in reports):
+        lines.append("(no bag ran without compensation: no improvement ratios)")
+    else:
+        lines.append("ratios: error of the `none` bag divided by this bag's (higher is better); lat p99 in ms")
+    return "\n".join(lines)
+
+
+def format_report(reports: Sequence[BagReport]) -> str:
+    """Per-bag reports, and the comparison table when there are several bags."""
+    parts = [format_bag(r) for r in reports]
+    if len(reports) > 1:
+        parts.append(comparison_table(reports))
+    return "\n\n".join(parts)

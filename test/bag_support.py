@@ -1,0 +1,254 @@
+"""Helpers of the bag tests: short offline runs, and bag readers independent of our own.
+
+The independent readers never use :mod:`dc_servo_friction.analysis.bagio`: MCAP files are read with
+the ``mcap`` package and decoded with ``mcap_ros2``; sqlite3 files are read with plain ``sqlite3``
+and their CDR is parsed by hand here (:func:`parse_joint_state`), field by field with CDR alignment.
+"""
+
+from __future__ import annotations
+
+import itertools
+import os
+import sqlite3
+import struct
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from dc_servo_friction.core.engine import RunResult, simulate
+from dc_servo_friction.core.params import Config
+
+_DOMAINS = itertools.count()
+
+
+def fresh_domain() -> int:
+    """A ROS domain id for one test (1..100, distinct within this pytest process)."""
+    return 1 + (os.getpid() * 7 + 53 + next(_DOMAINS)) % 100
+
+
+def short_run(mode: str = "inverse_model", duration_s: float = 0.5, **values: Any) -> RunResult:
+    """An offline run of the paper reference cut to ``duration_s``."""
+    cfg = Config.from_values({"reference.duration": duration_s, "compensation.mode": mode, **values})
+    return simulate(cfg)
+
+
+@dataclass(frozen=True)
+class JointStateRecord:
+    """A JointState decoded by an independent reader."""
+
+    log_time_ns: int
+    stamp_ns: int
+    frame_id: str
+    name: list[str]
+    position: list[float]
+    velocity: list[float]
+    effort: list[float]
+
+
+def mcap_records(path: Path) -> tuple[dict[str, list[Any]], dict[str, str]]:
+    """Decode every message of an MCAP file with ``mcap`` + ``mcap_ros2``.
+
+    Returns:
+        topic -> list of JointStateRecord (JointState topics) or (log_time, decoded) tuples, and
+        topic -> schema name.
+    """
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    out: dict[str, list[Any]] = {}
+    types: dict[str, str] = {}
+    with path.open("rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        for schema, channel, message, decoded in reader.iter_decoded_messages():
+            types[channel.topic] = schema.name
+            if schema.name == "sensor_msgs/msg/JointState":
+                s = decoded.header.stamp
+                rec: Any = JointStateRecord(
+                    message.log_time,
+                    s.sec * 1_000_000_000 + s.nanosec,
+                    decoded.header.frame_id,
+                    list(decoded.name),
+                    list(decoded.position),
+                    list(decoded.velocity),
+                    list(decoded.effort),
+                )
+            else:
+                rec = (message.log_time, decoded)
+            out.setdefault(channel.topic, []).append(rec)
+    return out, types
+
+
+class _Cdr:
+    """Little-endian CDR reader with alignment relative to the end of the 4-byte encapsulation header."""
+
+    def __init__(self, data: bytes) -> None:
+        assert data[:4] == b"\x00\x01\x00\x00", "expected CDR little endian"
+        self.buf = data[4:]
+        self.pos = 0
+
+    def _take(self, fmt: str, size: int) -> Any:
+        self.pos += (-self.pos) % size
+        (value,) = struct.unpack_from("<" + fmt, self.buf, self.pos)
+        self.pos += size
+        return value
+
+    def u32(self) -> int:
+        return int(self._take("I", 4))
+
+    def i32(self) -> int:
+        return int(self._take("i", 4))
+
+    def f64(self) -> float:
+        return float(self._take("d", 8))
+
+    def string(self) -> str:
+        n = self.u32()
+        raw = self.buf[self.pos : self.pos + n]
+        self.pos += n
+        return raw[:-1].decode("utf-8")
+
+
+def parse_joint_state(data: bytes, log_time_ns: int = 0) -> JointStateRecord:
+    """Parse sensor_msgs/msg/JointState CDR by hand."""
+    r = _Cdr(data)
+    sec, nsec = r.i32(), r.u32()
+    frame = r.string()
+    names = [r.string() for _ in range(r.u32())]
+    arrays = [[r.f64() for _ in range(r.u32())] for _ in range(3)]
+    return JointStateRecord(log_time_ns, sec * 1_000_000_000 + nsec, frame, names, *arrays)
+
+
+def sqlite_records(path: Path) -> tuple[dict[str, list[JointStateRecord | tuple[int, bytes]]], dict[str, str]]:
+    """Read a rosbag2 .db3 with plain sqlite3; JointState messages parsed by :func:`parse_joint_state`."""
+    conn = sqlite3.connect(f"file:{path}?mode=ro", uri=True)
+    try:
+        topics = {int(i): (str(n), str(t)) for i, n, t in conn.execute("SELECT id, name, type FROM topics")}
+        out: dict[str, list[JointStateRecord | tuple[int, bytes]]] = {}
+        for tid, ts, data in conn.execute("SELECT topic_id, timestamp, data FROM messages ORDER BY id"):
+            name, msgtype = topics[int(tid)]
+            rec: JointStateRecord | tuple[int, bytes]
+            if msgtype == "sensor_msgs/msg/JointState":
+                rec = parse_joint_state(bytes(data), int(ts))
+            else:
+                rec = (int(ts), bytes(data))
+            out.setdefault(name, []).append(rec)
+    finally:
+        conn.close()
+    return out, {n: t for n, t in topics.values()}
+
+
+def storage_file(bag: Path) -> Path:
+    """The one storage file of a bag directory."""
+    files = sorted(bag.glob("*.mcap")) + sorted(bag.glob("*.db3"))
+    assert len(files) == 1, files
+    return files[0]
+
+
+# ---------------------------------------------------------------------------------------------
+# ROS helpers: a recorder process and an in-test publisher with its own rclpy Context
+
+
+def start_process(args: list[str], domain: int, log_dir: Path, name: str) -> Any:
+    """Start ``python -m <args>`` on ``domain`` (loopback only); stdout/stderr into ``log_dir``."""
+    import subprocess
+    import sys
+
+    from dc_servo_friction.rosenv import ros_env
+
+    env = ros_env(domain_id=domain, force_localhost=True)
+    env["PYTHONUNBUFFERED"] = "1"
+    out = (log_dir / f"{name}.out").open("wb")
+    err = (log_dir / f"{name}.err").open("wb")
+    return subprocess.Popen([sys.executable, "-m", *args], env=env, stdin=subprocess.DEVNULL, stdout=out, stderr=err)
+
+
+def stop_process(proc: Any, timeout: float = 20.0) -> int:
+    """SIGINT, then wait; SIGKILL on timeout (the test then fails on the code -9)."""
+    import signal
+    import subprocess
+
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGINT)
+    try:
+        return int(proc.wait(timeout=timeout))
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait(timeout=5.0)
+        return -9
+
+
+class RosProbe:
+    """An in-test node in its own Context: publishes synthetic contract messages, records topics."""
+
+    def __init__(self, domain: int, name: str = "probe") -> None:
+        """Create the node in a new Context on ``domain``."""
+        import rclpy
+        from rclpy.context import Context
+        from rclpy.executors import SingleThreadedExecutor
+
+        os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+        self.context = Context()
+        rclpy.init(context=self.context, domain_id=domain)
+        self.node = rclpy.create_node(name, context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self.received: dict[str, list[Any]] = {}
+
+    @staticmethod
+    def qos(depth: int = 1000) -> Any:
+        from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+        return QoSProfile(
+            history=HistoryPolicy.KEEP_LAST,
+            depth=depth,
+            reliability=ReliabilityPolicy.RELIABLE,
+            durability=DurabilityPolicy.VOLATILE,
+        )
+
+    def contract_publishers(self) -> dict[str, Any]:
+        """A publisher per contract topic (``clock`` as ``/clock``), data QoS as the nodes use."""
+        from dc_servo_friction.contract import TOPICS
+        from dc_servo_friction.nodes.recorder import message_class
+
+        pubs = {}
+        for t in TOPICS:
+            name = "/clock" if t.name == "clock" else t.name
+            depth = 100 if t.name == "diagnostics" else 1000
+            pubs[t.name] = self.node.create_publisher(message_class(t.type), name, self.qos(depth))
+        return pubs
+
+    def subscribe(self, topic: str, msg_type: Any, depth: int = 1000) -> list[Any]:
+        box: list[Any] = self.received.setdefault(topic, [])
+        self.node.create_subscription(msg_type, topic, box.append, self.qos(depth))
+        return box
+
+    def wait_for(self, predicate: Any, timeout: float, what: str) -> None:
+        import time
+
+        end = time.monotonic() + timeout
+        while not predicate():
+            if time.monotonic() > end:
+                msg = f"timed out after {timeout:g} s waiting for {what}"
+                raise AssertionError(msg)
+            self.executor.spin_once(timeout_sec=0.02)
+
+    def close(self) -> None:
+        self.executor.shutdown(timeout_sec=1.0)
+        self.node.destroy_node()
+        self.context.try_shutdown()
+
+
+def joint_state_msg(stamp_ns: int, position: float, velocity: float, effort: float) -> Any:
+    """A rosidl JointState (one joint, ``motor``)."""
+    from sensor_msgs.msg import JointState
+
+    m = JointState()
+    m.header.stamp.sec, m.header.stamp.nanosec = divmod(stamp_ns, 1_000_000_000)
+    m.name = ["motor"]
+    m.position, m.velocity, m.effort = [position], [velocity], [effort]
+    return m
+
+
+def synthetic_value(topic_index: int, k: int) -> tuple[float, float, float]:
+    """Distinct, checkable values for sample k of the topic with index ``topic_index``."""
+    return (topic_index + k * 1e-3, -k * 1e-4, topic_index * 100.0 + k)

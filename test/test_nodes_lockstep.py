@@ -1,0 +1,91 @@
+"""A lock-step ROS run (four node processes) equals the offline engine sample for sample."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("rclpy")
+
+from nodes_support import Cluster, Probe, fresh_domain, no_traceback, stamps_ns  # noqa: E402
+from sensor_msgs.msg import JointState  # noqa: E402
+
+from dc_servo_friction.core.engine import simulate  # noqa: E402
+from dc_servo_friction.core.params import Config  # noqa: E402
+
+DURATION_S = 0.5
+
+
+def _by_stamp(msgs: list[JointState], field: str, n: int, dt_ns: int) -> np.ndarray:
+    out = np.full(n, np.nan)
+    for stamp, m in zip(stamps_ns(msgs), msgs):
+        k = round(stamp / dt_ns)
+        if k < n:
+            out[k] = getattr(m, field)[0]
+    return out
+
+
+@pytest.mark.parametrize("mode", ["inverse_model", "model_following"])
+def test_lockstep_run_equals_offline_engine(tmp_path: Path, mode: str) -> None:
+    domain = fresh_domain()
+    params = {
+        "timing.mode": "lockstep",
+        "timing.wait_subscribers": 1,
+        "reference.duration": DURATION_S,
+        "compensation.mode": mode,
+    }
+    cluster = Cluster(domain, tmp_path)
+    probe = Probe(domain)
+    topics = (
+        "drive/state",
+        "drive/command",
+        "reference",
+        "model/state",
+        "model/command",
+        "drive/friction",
+        "controller/compensation",
+    )
+    rec = {t: probe.record(t, JointState) for t in topics}
+    try:
+        ref = cluster.start("reference", params)
+        cluster.start("model", params)
+        cluster.start("controller", params)
+        drive = cluster.start("drive", {**params, "timing.drive_state_subscribers": 4})
+        config = Config.from_values(params)
+        expected = simulate(config)
+        n = len(expected.signals["t"])
+        probe.wait_for(lambda: ref.proc.poll() is not None, 60.0, "the reference node to finish ('reference done')")
+        assert ref.proc.returncode == 0, ref.stderr
+        assert "reference done" in ref.stderr
+        probe.wait_for(
+            lambda: all(len(rec[t]) >= n for t in topics), 20.0, f"{n} samples on every topic"
+        )
+        codes = cluster.stop_all()
+    finally:
+        probe.close()
+        cluster.stop_all()
+    assert all(rc == 0 for rc in codes.values()), codes
+    assert no_traceback(*(p.stderr for p in cluster.procs))
+    dt_ns = round(config.control.dt_s * 1e9)
+    sig = expected.signals
+    theta = _by_stamp(rec["drive/state"], "position", n, dt_ns)
+    assert not np.isnan(theta).any(), "a drive/state sample is missing"
+    assert np.max(np.abs(theta - sig["theta"])) <= 1e-9
+    np.testing.assert_allclose(_by_stamp(rec["drive/state"], "velocity", n, dt_ns), sig["omega"], rtol=0, atol=1e-7)
+    np.testing.assert_allclose(_by_stamp(rec["drive/command"], "effort", n, dt_ns), sig["voltage"], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(_by_stamp(rec["reference"], "position", n, dt_ns), sig["reference"], rtol=0, atol=0)
+    np.testing.assert_allclose(_by_stamp(rec["model/state"], "position", n, dt_ns), sig["model_theta"], atol=1e-12)
+    np.testing.assert_allclose(
+        _by_stamp(rec["drive/friction"], "effort", n, dt_ns), sig["friction_torque"], rtol=0, atol=1e-9
+    )
+    np.testing.assert_allclose(
+        _by_stamp(rec["controller/compensation"], "effort", n, dt_ns), sig["u_comp"], rtol=0, atol=1e-9
+    )
+    # Every sample exactly once on the loop's topics (nothing dropped, nothing duplicated).
+    for t in ("drive/state", "drive/command", "reference"):
+        ks = [round(s / dt_ns) for s in stamps_ns(rec[t])]
+        assert ks[:n] == list(range(n)), t
+    rep = drive.timing_report()
+    assert rep["counters"]["deadline_misses"] == 0
