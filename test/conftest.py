@@ -25,6 +25,10 @@ import pytest
 
 from dc_servo_friction.rosenv import ros_env
 
+# Tiny matrix calls (margins, filters) run 15x slower on a loaded machine when OpenBLAS spreads them over
+# threads; one thread for every test and child process (set before numpy is imported by any test).
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
 PACKAGE = "dc_servo_friction"
 REPO = Path(__file__).resolve().parent.parent
 #: What never belongs in a copy of the source tree (used when git cannot list the files).

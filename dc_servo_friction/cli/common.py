@@ -47,7 +47,13 @@ def config_values(args: argparse.Namespace) -> dict[str, Value]:
     try:
         values: dict[str, Value] = {}
         if getattr(args, "config", None):
-            values.update(load_config_file(Path(args.config)))
+            from_file = load_config_file(Path(args.config))
+            try:
+                Config.from_values(from_file)  # cross-field checks of the file on its own, named by path
+            except ConfigError as exc:
+                msg = f"{args.config}: {exc}"
+                raise ConfigError(msg) from None
+            values.update(from_file)
         values.update(parse_set(getattr(args, "sets", []) or []))
         if getattr(args, "reference", None):
             values["reference.name"] = validate_value("reference.name", args.reference)

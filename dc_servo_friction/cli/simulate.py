@@ -9,10 +9,11 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 from dataclasses import replace
 from pathlib import Path
+
+import numpy as np
 
 from dc_servo_friction.analysis.metrics import compute
 from dc_servo_friction.cli.common import CliError, Progress, add_config_options, config_values
@@ -123,7 +124,7 @@ def run(args: argparse.Namespace) -> int:
             except ConfigError as exc:
                 raise CliError(str(exc)) from None
             row = result_row(result, label)
-            if not all(math.isfinite(float(row[k])) for k in ("rms_error_rad", "max_error_rad")):  # type: ignore[arg-type]
+            if not all(bool(np.isfinite(v).all()) for v in result.signals.values()):
                 diverged = True
             if out_dir is not None:
                 from dc_servo_friction.analysis.bagio import write_result_bag

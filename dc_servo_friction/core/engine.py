@@ -154,9 +154,11 @@ def simulate(
                 1.0 if sat else 0.0,
             )
         )
-        if progress is not None and (k + 1) % every == 0:
+        if progress is not None and (k + 1) % every == 0 and k + 1 < n:
             progress((k + 1) / n)
     wall = time.perf_counter() - start
+    if progress is not None:
+        progress(1.0)
     table = np.asarray(rows, dtype=float).reshape(n, len(_ROW))
     signals = {name: table[:, j].copy() for j, name in enumerate(_ROW)}
     signals["t"] = traj.t.copy()

@@ -79,7 +79,12 @@ class Margins:
 
 
 def _frequency_grid(dt_s: float) -> np.ndarray:
-    return np.logspace(-3.0, math.log10(math.pi / dt_s * 0.999999), 4000)
+    nyquist = math.pi / dt_s
+    # Log spacing for the crossover, plus a fine linear band up to and including Nyquist, where folded
+    # poles can make the phase cross -180 deg again.
+    return np.unique(
+        np.concatenate([np.logspace(-3.0, math.log10(nyquist), 4000), np.linspace(0.9 * nyquist, nyquist, 2001)])
+    )
 
 
 def loop_response(kp: float, drive: DriveParams, control: ControlParams, w: np.ndarray) -> np.ndarray:
@@ -97,22 +102,38 @@ def margins(kp: float, drive: DriveParams, control: ControlParams) -> Margins:
     phase = np.unwrap(np.angle(resp))
     # The loop has one integrator: phase starts near -90 deg; shift the unwrap to that branch.
     phase -= 2.0 * math.pi * np.round((phase[0] + math.pi / 2.0) / (2.0 * math.pi))
+    # Gain margin: the smallest over every crossing of the negative real axis (the phase may pass
+    # -180 deg, -540 deg, ... when omega_c lies near or beyond Nyquist).
     gm_db = math.inf
-    idx = np.nonzero(np.diff(np.sign(phase + math.pi)))[0]
-    if idx.size:
-        j = int(idx[0])
-        frac = (-math.pi - phase[j]) / (phase[j + 1] - phase[j])
-        m180 = mag[j] * (mag[j + 1] / mag[j]) ** frac
-        gm_db = -20.0 * math.log10(m180)
+    im_ = resp.imag
+    num, den = open_loop(drive, control)
+
+    def at(freq: float) -> complex:
+        z = complex(math.cos(freq * control.dt_s), math.sin(freq * control.dt_s))
+        return complex(kp * np.polyval(num, z) / np.polyval(den, z))
+
+    for j in np.nonzero(np.diff(np.sign(im_)) != 0)[0]:
+        lo, hi = float(w[j]), float(w[j + 1])
+        im_lo = im_[j]
+        for _ in range(50):  # refine the crossing on the exact response, not the grid
+            mid = 0.5 * (lo + hi)
+            im_mid = at(mid).imag
+            if (im_mid > 0.0) == (im_lo > 0.0):
+                lo, im_lo = mid, im_mid
+            else:
+                hi = mid
+        re_x = at(0.5 * (lo + hi)).real
+        if re_x < 0.0:
+            gm_db = min(gm_db, -20.0 * math.log10(-re_x))
+    # Phase margin: the smallest over every gain crossover.
     pm_deg, wc = math.inf, 0.0
-    idx = np.nonzero(np.diff(np.sign(mag - 1.0)))[0]
-    if idx.size:
-        j = int(idx[0])
+    for j in np.nonzero(np.diff(np.sign(mag - 1.0)))[0]:
         frac = math.log(1.0 / mag[j]) / math.log(mag[j + 1] / mag[j])
         ph = phase[j] + frac * (phase[j + 1] - phase[j])
-        wc = float(w[j] * (w[j + 1] / w[j]) ** frac)
-        pm_deg = math.degrees(ph + math.pi)
-    num, den = open_loop(drive, control)
+        pm = math.degrees(ph + math.pi)
+        pm = (pm + 180.0) % 360.0 - 180.0  # distance of the crossover phase from -180 deg
+        if pm < pm_deg:
+            pm_deg, wc = pm, float(w[j] * (w[j + 1] / w[j]) ** frac)
     char = np.polyadd(den, kp * num)
     radius = float(np.max(np.abs(np.roots(char))))
     return Margins(kp, gm_db, pm_deg, wc, radius)

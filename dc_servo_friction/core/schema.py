@@ -232,7 +232,8 @@ SCHEMA += (
         "timing.wait_subscribers",
         0,
         "",
-        "every node: matched subscriptions each of its data topics needs before the node joins the loop (1: a recorder)",
+        "every node: matched subscriptions each of its data topics needs before the node joins the loop (1: "
+        "a recorder)",
         low=0,
         high=64,
         read_only=True,
@@ -247,10 +248,20 @@ SCHEMA += (
         read_only=True,
     ),
     ParamSpec(
+        "timing.rt_priority",
+        0,
+        "",
+        "SCHED_FIFO priority of every thread of the node (0: ordinary scheduling; needs CAP_SYS_NICE)",
+        low=0,
+        high=99,
+        read_only=True,
+    ),
+    ParamSpec(
         "timing.phase",
         0.5,
         "",
-        "realtime model and reference: publish this fraction of a period after the drive's sample (off the loop's critical path)",
+        "realtime model and reference: publish this fraction of a period after the drive's sample (off the "
+        "loop's critical path)",
         low=0.0,
         high=0.9,
         read_only=True,
@@ -294,7 +305,8 @@ SCHEMA += (
         "timing.multiple_publishers",
         "safe_state",
         "",
-        "drive: while drive/command has more than one publisher, apply 0 V (safe_state) or the first command per sample",
+        "drive: while drive/command has more than one publisher, apply 0 V (safe_state) or the first command "
+        "per sample",
         choices=("safe_state", "first_wins"),
     ),
     ParamSpec("timing.peer_log_period", 2.0, "s", "log what a node waits for this often", low=0.1, high=3600.0),
@@ -338,6 +350,15 @@ def spec_for(key: str) -> ParamSpec:
         return SPECS[key]
     except KeyError:
         msg = f"unknown parameter {key!r}{suggest(key)}"
+        raise ConfigError(msg) from None
+
+
+def _to_float(spec: ParamSpec, value: float) -> float:
+    """float(value), with an integer too large for a float refused as out of range."""
+    try:
+        return float(value)
+    except OverflowError:
+        msg = f"{spec.key} = {value!r} is out of range: expected {spec.range_text()}"
         raise ConfigError(msg) from None
 
 
@@ -385,8 +406,9 @@ def validate_value(key: str, value: Any) -> Value:
         for item in value:
             if isinstance(item, bool) or not isinstance(item, (int, float)):
                 raise ConfigError(bad)
-            _check_number(spec, float(item))
-            out.append(float(item))
+            item_value = _to_float(spec, item)
+            _check_number(spec, item_value)
+            out.append(item_value)
         return out
     # int or float
     number: float
@@ -398,7 +420,7 @@ def validate_value(key: str, value: Any) -> Value:
         except ValueError:
             raise ConfigError(bad) from None
     elif isinstance(value, (int, float)):
-        number = float(value)
+        number = _to_float(spec, value)
     else:
         raise ConfigError(bad)
     _check_number(spec, number)

@@ -224,8 +224,7 @@ class Stats:
         else:
             self._run[self._n % self.capacity] = value
         self._n += 1
-        if value > self.run_max:
-            self.run_max = value
+        self.run_max = max(self.run_max, value)
 
     @property
     def count(self) -> int:
