@@ -12,7 +12,8 @@ PYTEST_ARGS ?=
 
 .PHONY: demo test lint types unit bench clean venv new-venv
 
-# Tools run as `python -m`, so that a moved or copied .venv (whose scripts' #! lines point elsewhere) works.
+# Tools run as `python -m`, so that a moved or copied .venv (whose scripts' #! lines point elsewhere) works;
+# `python -P` keeps the working directory off sys.path, so the health check sees what the venv imports.
 
 # `venv` checks that .venv works for this checkout and repairs it when not: an interpreter that is gone or
 # older than 3.11, a missing tool, or an editable install of another checkout drop the stamp, and the
@@ -48,8 +49,8 @@ endef
 export BOOTSTRAP_PIP
 
 venv:
-	@$(PY) -c "$$VENV_HEALTH" >/dev/null 2>&1 || rm -f $(STAMP)
-	@$(MAKE) --no-print-directory $(STAMP)
+	@$(PY) -P -c "$$VENV_HEALTH" >/dev/null 2>&1 || rm -f $(STAMP)
+	@$(MAKE) --no-print-directory -s $(STAMP)
 
 $(STAMP): $(INSTALL_INPUTS)
 	@$(PY) -c 'import sys; sys.exit(sys.version_info < (3, 11))' >/dev/null 2>&1 || $(MAKE) --no-print-directory new-venv
@@ -68,8 +69,14 @@ new-venv:
 	  echo "make: no ensurepip in $(PYTHON); creating $(VENV) without pip"; \
 	  rm -rf $(VENV) && $(PYTHON) -m venv --without-pip $(VENV); }
 
+# The main job: the paper's worst case on the five ROS nodes (lock-step, recorded), without and with the
+# default compensation, then the comparison and the figures from the two bags. DDS stays on loopback.
+DEMO := out/demo
 demo: venv
-	$(PY) -m dc_servo_friction.cli.main simulate --compare none,inverse_model --out out/demo-offline
+	rm -rf $(DEMO)
+	ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST $(PY) -m dc_servo_friction.cli.main run --timing lockstep --compensation none --out $(DEMO)/none
+	ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST $(PY) -m dc_servo_friction.cli.main run --timing lockstep --out $(DEMO)/inverse_model
+	$(PY) -m dc_servo_friction.cli.main analyze $(DEMO)/none/bag $(DEMO)/inverse_model/bag --plot $(DEMO)/plots
 
 # `make test` runs every step even after a failure (so one run shows all problems), prints pytest's
 # summary line, and exits non-zero if any step failed.

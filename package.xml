@@ -9,7 +9,9 @@
   <maintainer email="dev@dc-servo-friction.invalid">dc_servo_friction developers</maintainer>
   <license>Apache-2.0</license>
 
+  <!-- rosdep keys; with pip the same dependencies come pinned from requirements.txt. -->
   <exec_depend>rclpy</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
@@ -17,6 +19,8 @@
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>
+  <!-- rosbags (bag writing and reading, PyPI only) has no rosdep key: pip installs it from requirements.txt. -->
 
   <test_depend>python3-pytest</test_depend>
 

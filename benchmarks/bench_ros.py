@@ -58,13 +58,17 @@ def _timing_json(log: Path) -> dict[str, Any]:
     return {}
 
 
-def run_system(mode: str, duration_s: float, tmp: Path, recorder: bool) -> dict[str, Any]:
+def run_system(mode: str, duration_s: float, tmp: Path, recorder: bool, rt_priority: int = 0) -> dict[str, Any]:
     """Run the five (or four) nodes for one reference of ``duration_s``; return the measurements."""
     names = (["recorder"] if recorder else []) + ["model", "controller", "reference", "drive"]
     values = {"timing.mode": mode, "reference.duration": duration_s, "timing.wait_subscribers": 1 if recorder else 0}
     per_node: dict[str, dict[str, Any]] = {"drive": {"timing.drive_state_subscribers": 4 if recorder else 3}}
     if recorder:
         per_node["recorder"] = {"output": str(tmp / f"bag-{mode}"), "storage": "mcap"}
+    if rt_priority > 0:
+        for n in names:
+            prio = rt_priority if n in ("drive", "controller") else max(1, rt_priority - 1)
+            per_node.setdefault(n, {})["timing.rt_priority"] = prio
     params = tmp / f"params-{mode}.yaml"
     params.write_text(yaml.safe_dump(params_document(values, per_node), sort_keys=False))
     env = ros_env(domain_id=pick_domain_id(salt=hash(mode) % 50), force_localhost=True)
@@ -74,21 +78,30 @@ def run_system(mode: str, duration_s: float, tmp: Path, recorder: bool) -> dict[
     started = time.monotonic()
     for n in names:
         logs[n] = tmp / f"{mode}-{n}.log"
-        procs[n] = subprocess.Popen(  # noqa: S603
+        procs[n] = subprocess.Popen(
             [*node_command(n), "--ros-args", "--params-file", str(params)],
-            env=env, stdin=subprocess.DEVNULL, stdout=logs[n].open("wb"), stderr=subprocess.STDOUT,
+            env=env,
+            stdin=subprocess.DEVNULL,
+            stdout=logs[n].open("wb"),
+            stderr=subprocess.STDOUT,
         )
     rss_first: dict[str, float] = {}
+    stats: dict[str, dict[str, float]] = {}
     deadline = started + 120.0 + 3.0 * duration_s
     while procs["reference"].poll() is None:
         if time.monotonic() > deadline or any(p.poll() is not None for n, p in procs.items() if n != "reference"):
             break
         time.sleep(0.5)
+        for n, p in procs.items():  # the latest figures of each process (the reference exits by itself)
+            if p.poll() is None:
+                stats[n] = {**stats.get(n, {}), **_proc_stats(p.pid)}
         now = time.monotonic()
         if not rss_first and now - started > 10.0:  # after start-up (imports, discovery)
             rss_first = {n: _proc_stats(p.pid).get("VmRSS", float("nan")) for n, p in procs.items()}
     wall = time.monotonic() - started
-    stats = {n: _proc_stats(p.pid) for n, p in procs.items()}
+    for n, p in procs.items():
+        if p.poll() is None:
+            stats[n] = {**stats.get(n, {}), **_proc_stats(p.pid)}
     for group in (("drive", "controller", "model", "reference"), ("recorder",)):
         for n in STOP_ORDER:
             if n in group and n in procs and procs[n].poll() is None:
@@ -104,10 +117,13 @@ def run_system(mode: str, duration_s: float, tmp: Path, recorder: bool) -> dict[
     reports = {n: _timing_json(logs[n]) for n in names}
     nodes = {}
     for n in names:
-        s = stats[n]
+        s = stats.get(n, {})
+        growth = None
+        if rss_first.get(n) and n != "reference":  # the reference has exited: no end figure
+            growth = round(100.0 * (s.get("VmRSS", 0) / rss_first[n] - 1.0), 1)
         nodes[n] = {
             "peak_rss_mib": round(s.get("VmHWM", float("nan")), 1),
-            "rss_growth_pct": round(100.0 * (s.get("VmRSS", 0) / rss_first[n] - 1.0), 1) if rss_first.get(n) else None,
+            "rss_growth_pct": growth,
             "cpu_pct_of_core": round(100.0 * s.get("cpu_s", 0.0) / wall, 1),
             "exit_code": codes[n],
         }
@@ -133,7 +149,8 @@ def run_system(mode: str, duration_s: float, tmp: Path, recorder: bool) -> dict[
             command_latency_ms={k: round(lat[k] * 1e3, 3) for k in ("p50", "p99", "max") if k in lat},
             jitter_ms={k: round(v * 1e3, 3) for k, v in d.get("jitter_s", {}).items() if k != "n"},
             achieved_rate_hz=round((d.get("samples", 0) - c.get("skipped_periods", 0)) / d["wall_s"], 1)
-            if d.get("wall_s") else None,
+            if d.get("wall_s")
+            else None,
             drift_ms=d.get("drift_ms"),
         )
     else:
@@ -181,6 +198,7 @@ def main() -> int:
     parser.add_argument("--no-recorder", action="store_true", help="four processes (no bag)")
     parser.add_argument("--skip-lockstep", action="store_true")
     parser.add_argument("--skip-realtime", action="store_true")
+    parser.add_argument("--rt-priority", type=int, default=0, metavar="P", help="SCHED_FIFO priority (0: off)")
     parser.add_argument("--json", metavar="FILE")
     args = parser.parse_args()
     if args.quick:
@@ -192,12 +210,18 @@ def main() -> int:
         load = os.getloadavg()
         if not args.skip_realtime:
             print(f"real time: {args.duration:g} s ...", file=sys.stderr)
-            results.append(run_system("realtime", args.duration, tmp, recorder))
+            results.append(run_system("realtime", args.duration, tmp, recorder, args.rt_priority))
         if not args.skip_lockstep:
             print(f"lock-step: {args.lockstep_duration:g} s of sample time ...", file=sys.stderr)
-            results.append(run_system("lockstep", args.lockstep_duration, tmp, recorder))
+            results.append(run_system("lockstep", args.lockstep_duration, tmp, recorder, args.rt_priority))
     print(table(results))
-    doc = {"load_average_before": [round(x, 2) for x in load], "cpus": os.cpu_count(), "results": results}
+    doc = {
+        "command": " ".join(sys.argv),
+        "rt_priority": args.rt_priority,
+        "load_average_before": [round(x, 2) for x in load],
+        "cpus": os.cpu_count(),
+        "results": results,
+    }
     text = json.dumps(doc, indent=2)
     print("\n```json\n" + text + "\n```")
     if args.json:

@@ -6,6 +6,7 @@
 # "/**" holds every key of the one schema (dc_servo_friction/core/schema.py; `dc-servo params`
 # lists units, ranges and descriptions); every node declares all of them. The per-node sections
 # repeat the node-only timing.* parameters that matter to that node (same defaults).
+# Regenerate: python -c "from dc_servo_friction.cli.run import write_default_config as w; w()"
 # test/test_nodes_config.py checks that this file equals the schema's defaults.
 /**:
   ros__parameters:
@@ -69,6 +70,7 @@
       drive_state_subscribers: 1
       wait_subscribers: 0
       model_lead: 2
+      rt_priority: 0
       phase: 0.5
       model_timeout: 1.0
       busy_wait: 0.0002

@@ -114,7 +114,7 @@ class Cluster:
         n = sum(1 for p in self.procs if p.name == exe)
         out, err = self.tmp / f"{exe}{n}.out", self.tmp / f"{exe}{n}.err"
         cmd = [*node_command(exe, self.bin_dir), *ros_args(params or {}), *extra]
-        proc = subprocess.Popen(  # noqa: S603
+        proc = subprocess.Popen(
             cmd, env=self.env, stdin=subprocess.DEVNULL, stdout=out.open("wb"), stderr=err.open("wb")
         )
         node = NodeProc(exe, proc, out, err)
@@ -132,8 +132,8 @@ class Cluster:
 class Probe:
     """An in-test rclpy node on the cluster's domain that records and publishes topics."""
 
-    def __init__(self, domain: int) -> None:
-        """Create the node in its own Context."""
+    def __init__(self, domain: int, rt_priority: int = 0) -> None:
+        """Create the node in its own Context (SCHED_FIFO at ``rt_priority`` while it lives, if > 0)."""
         import rclpy
         from rclpy.context import Context
         from rclpy.experimental import EventsExecutor
@@ -146,6 +146,7 @@ class Probe:
         self.executor.add_node(self.node)
         self.messages: dict[str, list[Any]] = {}
         self.arrivals: dict[str, list[float]] = {}
+        self._rt = rt_priority > 0 and _set_scheduler(os.SCHED_FIFO, rt_priority)
 
     def record(self, topic: str, msg_type: Any, qos: Any = None) -> list[Any]:
         """Subscribe to ``topic`` and keep every message (list returned, filled while spinning)."""
@@ -198,6 +199,18 @@ class Probe:
         """Destroy the node and shut the context down."""
         self.node.destroy_node()
         self.context.try_shutdown()
+        if self._rt:
+            _set_scheduler(os.SCHED_OTHER, 0)
+
+
+def _set_scheduler(policy: int, priority: int) -> bool:
+    """Set the policy of every thread of this process; False without the permission."""
+    try:
+        for tid in os.listdir("/proc/self/task"):
+            os.sched_setscheduler(int(tid), policy, os.sched_param(priority))
+    except OSError:
+        return False
+    return True
 
 
 def stamps_ns(msgs: Iterable[Any]) -> list[int]:

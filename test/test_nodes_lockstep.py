@@ -9,18 +9,18 @@ import pytest
 
 pytest.importorskip("rclpy")
 
-from nodes_support import Cluster, Probe, fresh_domain, no_traceback, stamps_ns  # noqa: E402
-from sensor_msgs.msg import JointState  # noqa: E402
+from nodes_support import Cluster, Probe, fresh_domain, no_traceback, stamps_ns
+from sensor_msgs.msg import JointState
 
-from dc_servo_friction.core.engine import simulate  # noqa: E402
-from dc_servo_friction.core.params import Config  # noqa: E402
+from dc_servo_friction.core.engine import simulate
+from dc_servo_friction.core.params import Config
 
 DURATION_S = 0.5
 
 
 def _by_stamp(msgs: list[JointState], field: str, n: int, dt_ns: int) -> np.ndarray:
     out = np.full(n, np.nan)
-    for stamp, m in zip(stamps_ns(msgs), msgs):
+    for stamp, m in zip(stamps_ns(msgs), msgs, strict=True):
         k = round(stamp / dt_ns)
         if k < n:
             out[k] = getattr(m, field)[0]
@@ -59,9 +59,7 @@ def test_lockstep_run_equals_offline_engine(tmp_path: Path, mode: str) -> None:
         probe.wait_for(lambda: ref.proc.poll() is not None, 60.0, "the reference node to finish ('reference done')")
         assert ref.proc.returncode == 0, ref.stderr
         assert "reference done" in ref.stderr
-        probe.wait_for(
-            lambda: all(len(rec[t]) >= n for t in topics), 20.0, f"{n} samples on every topic"
-        )
+        probe.wait_for(lambda: all(len(rec[t]) >= n for t in topics), 20.0, f"{n} samples on every topic")
         codes = cluster.stop_all()
     finally:
         probe.close()

@@ -1,5 +1,7 @@
-"""Node parameters: declared from the one schema, refused at start with the parameter's name, and
-validated as a whole on a runtime change (rejected with the reason, nothing changed)."""
+"""Node parameters: declared from the one schema, refused at start naming the parameter, changed atomically.
+
+A runtime change is validated as a whole (rejected with the reason, nothing changed).
+"""
 
 from __future__ import annotations
 
@@ -9,11 +11,11 @@ import pytest
 
 pytest.importorskip("rclpy")
 
-from nodes_support import Cluster, Probe, fresh_domain, no_traceback, wait_until  # noqa: E402
-from rcl_interfaces.msg import ParameterType  # noqa: E402
-from rclpy.parameter import Parameter  # noqa: E402
+from nodes_support import Cluster, Probe, fresh_domain, no_traceback, wait_until
+from rcl_interfaces.msg import ParameterType
+from rclpy.parameter import Parameter
 
-from dc_servo_friction.core.schema import SCHEMA  # noqa: E402
+from dc_servo_friction.core.schema import SCHEMA
 
 
 @pytest.mark.parametrize(
@@ -43,12 +45,12 @@ def test_runtime_set_parameters_validated_as_a_whole(tmp_path: Path) -> None:
     probe = Probe(domain)
     try:
         client = AsyncParameterClient(probe.node, "controller")
-        probe.wait_for(lambda: client.services_are_ready(), 30.0, "the controller's parameter services")
+        probe.wait_for(client.services_are_ready, 30.0, "the controller's parameter services")
         # Started alone, it says what it waits for (and does not crash).
         wait_until(lambda: "waiting for the drive" in ctrl.stderr, 10.0, "the controller's waiting message")
 
         def call(future: object) -> object:
-            probe.wait_for(lambda: future.done(), 10.0, "a parameter service reply")  # type: ignore[attr-defined]
+            probe.wait_for(future.done, 10.0, "a parameter service reply")  # type: ignore[attr-defined]
             return future.result()  # type: ignore[attr-defined]
 
         described = call(client.describe_parameters(["drive.R_A", "control.rate_hz", "drive.substeps"]))

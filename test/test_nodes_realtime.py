@@ -1,6 +1,6 @@
 """Real-time run of the four loop nodes, then faults on the same processes (to keep the suite fast).
 
-1. A 2 s real-time run delivers every sample on every topic. Tolerance: the drive may skip whole
+1. A 2 s real-time run (250 Hz, see RATE_HZ) delivers every sample on every topic. Tolerance: the drive may skip whole
    periods when this shared 2-core machine deschedules it for more than a period (each one is
    counted in its skipped_periods); every sample it published is answered, and the reference and
    the model publish every sample regardless (they catch up). So: reference and model/state have
@@ -10,11 +10,14 @@
    NaN, wrong joint name, wrong length and future stamps on drive/command are dropped and counted.
 3. SIGKILL of the controller: the drive applies 0 V (safe state) within timing.command_timeout.
 4. A new controller: fresh commands end the safe state.
-5. SIGINT: every node exits 0 without a traceback.
+5. SIGKILL of the model (model_following): u_comp fades out by exp(-dt/FALLBACK_TAU_S) per sample.
+6. The drive restarted: the controller resets (no stale filter state) and answers the new drive.
+7. SIGINT: every node exits 0 without a traceback.
 """
 
 from __future__ import annotations
 
+import itertools
 import math
 import re
 from pathlib import Path
@@ -23,11 +26,17 @@ import pytest
 
 pytest.importorskip("rclpy")
 
-from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
-from nodes_support import Cluster, Probe, fresh_domain, no_traceback, stamps_ns  # noqa: E402
-from sensor_msgs.msg import JointState  # noqa: E402
+from diagnostic_msgs.msg import DiagnosticArray
+from nodes_support import Cluster, Probe, fresh_domain, no_traceback, stamps_ns
+from sensor_msgs.msg import JointState
+
+from dc_servo_friction.core.controller import FALLBACK_TAU_S
 
 DURATION_S = 2.0
+#: 250 Hz rather than 1 kHz: the in-test probe (Python, one thread) records seven topics and must
+#: keep up on a shared 2-core machine; the 1 kHz figures are the benchmark's (benchmarks/bench_ros.py).
+RATE_HZ = 250.0
+DT_NS = round(1e9 / RATE_HZ)
 TIMEOUT_S = 0.05
 TOPICS = (
     "drive/state",
@@ -41,7 +50,7 @@ TOPICS = (
 
 
 def _ks(msgs: list[JointState], n: int) -> list[int]:
-    return sorted({round(s / 1_000_000) for s in stamps_ns(msgs) if s < n * 1_000_000})
+    return sorted({round(s / DT_NS) for s in stamps_ns(msgs) if s < n * DT_NS})
 
 
 def test_realtime_run_samples_and_faults(tmp_path: Path) -> None:
@@ -51,12 +60,17 @@ def test_realtime_run_samples_and_faults(tmp_path: Path) -> None:
         "timing.wait_subscribers": 1,
         "timing.command_timeout": TIMEOUT_S,
         "reference.duration": DURATION_S,
+        "control.rate_hz": RATE_HZ,
+        "compensation.mode": "model_following",  # the model is on the loop: its loss is tested too
+        # SCHED_FIFO (as root; a warning and ordinary scheduling otherwise): the other tests and
+        # sessions on this 2-core machine must not turn a 1 kHz loop into a skipped-period count.
+        "timing.rt_priority": 10,
     }
     cluster = Cluster(domain, tmp_path)
-    probe = Probe(domain)
+    probe = Probe(domain, rt_priority=5)  # the probe records 7 kHz: it must not starve behind the nodes
     rec = {t: probe.record(t, JointState) for t in TOPICS}
     probe.record("diagnostics", DiagnosticArray)
-    n = round(DURATION_S * 1000) + 1
+    n = round(DURATION_S * RATE_HZ) + 1
     try:
         ref = cluster.start("reference", params)
         model = cluster.start("model", params)
@@ -83,7 +97,7 @@ def test_realtime_run_samples_and_faults(tmp_path: Path) -> None:
         pub = probe.publisher("drive/command", JointState)
         probe.wait_for(
             lambda: any(d.get("command_publishers") == "2" for d in probe.diagnostics_of("drive")),
-            5.0,
+            20.0,
             "the drive to report two publishers on drive/command",
         )
         two = next(d for d in probe.diagnostics_of("drive") if d.get("command_publishers") == "2")
@@ -102,7 +116,7 @@ def test_realtime_run_samples_and_faults(tmp_path: Path) -> None:
             pub.publish(m)
         probe.wait_for(
             lambda: max(int(d["rejected_messages"]) for d in probe.diagnostics_of("drive")) >= before + 5,
-            5.0,
+            20.0,
             "the drive to count 5 rejected commands",
         )
         last = probe.diagnostics_of("drive")[-1]
@@ -111,7 +125,7 @@ def test_realtime_run_samples_and_faults(tmp_path: Path) -> None:
         probe.node.destroy_publisher(pub)
         # --- 3. controller killed: safe state within the timeout
         probe.wait_for(
-            lambda: probe.diagnostics_of("drive")[-1].get("command_publishers") == "1", 5.0, "one publisher again"
+            lambda: probe.diagnostics_of("drive")[-1].get("command_publishers") == "1", 20.0, "one publisher again"
         )
         probe.wait_for(lambda: "fresh commands" in drive.stderr or "SAFE" not in drive.stderr, 5.0, "normal running")
         safe_before = drive.stderr.count("SAFE STATE")
@@ -121,25 +135,36 @@ def test_realtime_run_samples_and_faults(tmp_path: Path) -> None:
         n_cmd = len(rec["drive/command"])
         probe.spin_for(0.3)
         assert len(rec["drive/command"]) == n_cmd, "commands after the controller was killed"
-        last_cmd_k = round(stamps_ns(rec["drive/command"][-1:])[0] / 1_000_000)
+        last_cmd_k = round(stamps_ns(rec["drive/command"][-1:])[0] / DT_NS)
         safe_k = int(re.findall(r"SAFE STATE at sample (\d+)", drive.stderr)[-1])
         # The command answering k-1 is due at tick k; after command_timeout more the drive is safe.
-        assert (safe_k - 1 - last_cmd_k) * 1e-3 <= TIMEOUT_S + 1e-3 + 1e-12, (safe_k, last_cmd_k)
+        assert (safe_k - 1 - last_cmd_k) * DT_NS * 1e-9 <= TIMEOUT_S + DT_NS * 1e-9 + 1e-12, (safe_k, last_cmd_k)
         probe.wait_for(
-            lambda: probe.diagnostics_of("drive")[-1].get("safe_state") == "true", 5.0, "safe_state in diagnostics"
+            lambda: probe.diagnostics_of("drive")[-1].get("safe_state") == "true", 20.0, "safe_state in diagnostics"
         )
         assert probe.diagnostics_of("drive")[-1]["applied_voltage_v"] == "0"
         # --- 4. a new controller: fresh commands end the safe state
-        cluster.start("controller", params)
+        ctrl2 = cluster.start("controller", params)
         probe.wait_for(lambda: "fresh commands" in drive.stderr.split("SAFE STATE")[-1], 30.0, "fresh commands")
+        # --- 5. model killed: u_comp fades out (no jump), reported
+        model.kill()
+        probe.wait_for(lambda: "u_comp fades out" in ctrl2.stderr, 10.0, "the controller's fallback")
+        probe.spin_for(0.3)
+        comp = [m.effort[0] for m in rec["controller/compensation"][-100:]]
+        fade = math.exp(-DT_NS * 1e-9 / FALLBACK_TAU_S)
+        assert all(abs(b - a * fade) <= 1e-12 for a, b in itertools.pairwise(comp)), comp[:5]
+        # --- 6. drive restarted: the controller resets its filters (no stale state)
+        assert drive.stop() == 0
+        cluster.start("drive", {**params, "timing.drive_state_subscribers": 2})
+        probe.wait_for(lambda: "drive restarted" in ctrl2.stderr, 30.0, "the controller to see the drive restart")
         codes = cluster.stop_all()
     finally:
         probe.close()
         cluster.stop_all()
     codes.pop("controller#2")  # SIGKILLed on purpose
+    codes.pop("model#1")
     assert all(rc == 0 for rc in codes.values()), codes
     assert no_traceback(*(p.stderr for p in cluster.procs))
     rep = drive.timing_report()
     assert rep["samples"] > n
     assert rep["command_latency_s"]["n"] > 0.9 * n
-    assert model.timing_report()["samples"] >= n

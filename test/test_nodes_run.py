@@ -10,15 +10,15 @@ import pytest
 
 pytest.importorskip("rclpy")
 
-from nodes_support import fresh_domain  # noqa: E402
+from nodes_support import fresh_domain
 
-from dc_servo_friction.rosenv import ros_env  # noqa: E402
+from dc_servo_friction.rosenv import ros_env
 
 
 def _dc_servo(*args: str, timeout: float = 120.0) -> subprocess.CompletedProcess[str]:
     env = ros_env(domain_id=fresh_domain(), force_localhost=True)
     cmd = [sys.executable, "-m", "dc_servo_friction.cli.main", "run", *args]
-    return subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=timeout, check=False)  # noqa: S603
+    return subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=timeout, check=False)
 
 
 def test_run_lockstep_end_to_end(tmp_path: Path) -> None:
@@ -38,8 +38,15 @@ def test_run_lockstep_end_to_end(tmp_path: Path) -> None:
 def test_run_reports_a_node_that_exits_early(tmp_path: Path) -> None:
     out = tmp_path / "run"
     res = _dc_servo(
-        "--duration", "5", "--out", str(out), "--quiet", "--node-arg", "controller=-p",
-        "--node-arg", "controller=drive.R_A:=-1.0",
+        "--duration",
+        "5",
+        "--out",
+        str(out),
+        "--quiet",
+        "--node-arg",
+        "controller=-p",
+        "--node-arg",
+        "controller=drive.R_A:=-1.0",
     )
     assert res.returncode == 1, res.stderr
     assert "node controller exited early with code 2" in res.stderr

@@ -14,9 +14,9 @@ import pytest
 
 pytest.importorskip("rclpy")
 
-from nodes_support import NODE_EXES, fresh_domain, no_traceback, wait_until  # noqa: E402
+from nodes_support import NODE_EXES, fresh_domain, no_traceback, wait_until
 
-from dc_servo_friction.rosenv import ros_env  # noqa: E402
+from dc_servo_friction.rosenv import ros_env
 
 CONFIG = Path(__file__).resolve().parents[1] / "config" / "dc_servo.yaml"
 EXES = (*NODE_EXES, "recorder")
@@ -31,7 +31,7 @@ def _start_all_and_sigint(commands: dict[str, list[str]], env: dict[str, str], t
         err = (tmp / f"{exe}.err").open("wb")
         out = (tmp / f"{exe}.out").open("wb")
         args = [*cmd, "--ros-args", "--params-file", str(CONFIG), "-p", "timing.peer_log_period:=0.5", *extra]
-        procs[exe] = subprocess.Popen(args, env=env, stdout=out, stderr=err, stdin=subprocess.DEVNULL)  # noqa: S603
+        procs[exe] = subprocess.Popen(args, env=env, stdout=out, stderr=err, stdin=subprocess.DEVNULL)
 
     def text(exe: str) -> str:
         return (tmp / f"{exe}.err").read_text(errors="replace") + (tmp / f"{exe}.out").read_text(errors="replace")

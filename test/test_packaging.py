@@ -36,10 +36,8 @@ NODES = ("drive", "model", "controller", "reference", "recorder")
 CLI = "dc-servo"
 EXECUTABLES = (*NODES, CLI)
 #: exec_depends package.xml must declare (issue 2).
-EXEC_DEPENDS = {"rclpy", "std_msgs", "sensor_msgs", "diagnostic_msgs", "rosgraph_msgs"} | {
-    "python3-numpy",
-    "python3-scipy",
-}
+EXEC_DEPENDS = {"rclpy", "std_msgs", "sensor_msgs", "diagnostic_msgs", "rosgraph_msgs"}
+EXEC_DEPENDS |= {"python3-numpy", "python3-scipy"}
 #: Seconds an installed executable may take to answer --version/--help on a busy machine.
 RUN_TIMEOUT_S = 60.0
 INSTALLS = ("colcon_install", "pip_prefix")
@@ -76,6 +74,9 @@ def install(request: pytest.FixtureRequest):
 
 
 def test_package_xml_is_a_format3_ament_python_manifest_with_the_required_depends() -> None:
+    from catkin_pkg.package import parse_package  # the parser colcon-ros and rosdep use
+
+    parse_package(str(REPO / "package.xml")).validate()  # raises InvalidPackage with the reason
     root = ET.parse(REPO / "package.xml").getroot()
     assert root.get("format") == "3"
     assert root.findtext("name") == PACKAGE
@@ -101,6 +102,9 @@ def test_launcher_is_an_executable_shell_script_that_execs_its_own_console_scrip
     assert text.startswith("#!/bin/sh\n")
     assert f'exec "$bin_dir/{name}" "$@"' in text
     assert subprocess.run(["sh", "-n", str(launcher)], check=False).returncode == 0
+
+
+def test_there_is_one_launcher_per_executable() -> None:
     assert sorted(path.name for path in (REPO / "launchers").iterdir()) == sorted(EXECUTABLES)
 
 

@@ -37,7 +37,9 @@ def small_disk(tmp_path: Path) -> Iterator[tuple[Path, bool]]:
         yield mnt, ok
     finally:
         if ok:
-            subprocess.run(["umount", str(mnt)], capture_output=True, timeout=10, check=False)
+            done = subprocess.run(["umount", str(mnt)], capture_output=True, timeout=10, check=False)
+            if done.returncode != 0:  # still busy: detach it so no mount outlives the test
+                subprocess.run(["umount", "-l", str(mnt)], capture_output=True, timeout=10, check=False)
 
 
 def _inject_enospc(rec: BagRecorder, after_bytes: int) -> None:

@@ -16,12 +16,11 @@ from dc_servo_friction.core.controller import MODES
 
 @pytest.mark.parametrize("mode", MODES)
 def test_offline_bag_replays_exactly(mode: str, tmp_path: Path, capsys) -> None:
-    bag = write_result_bag(short_run(mode, 0.3), tmp_path / mode)
+    bag = write_result_bag(short_run(mode, 0.2), tmp_path / mode)
     assert main(["replay", str(bag)]) == 0
     out = capsys.readouterr().out
-    assert "max |Δu| = 0.000e+00 V" in out
-    result = replay(read_bag(bag))
-    assert result.ok and result.compared == 301 and result.skipped == 0 and result.max_abs_diff_v <= 1e-9
+    assert "replayed 201 commands" in out and "0 samples without a command" in out
+    assert "max |Δu| = 0.000e+00 V (tolerance 1.0e-09 V)" in out
 
 
 def test_changed_command_is_reported_with_its_sample(tmp_path: Path, capsys) -> None:

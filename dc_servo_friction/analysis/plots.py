@@ -37,10 +37,16 @@ def _figure(rows: int = 1, height: float = 4.2) -> tuple[Any, list[Any]]:
     return fig, [a for a in axes[:, 0]]
 
 
+def _ncols(labels: Sequence[str]) -> int:
+    """Legend columns that fit a 9-inch figure: fewer for long labels."""
+    longest = max((len(x) for x in labels), default=1)
+    return max(1, min(len(labels), 4, 110 // (longest + 6)))
+
+
 def _legend(fig: Any, ax: Any) -> None:
     handles, labels = ax.get_legend_handles_labels()
     if labels:
-        fig.legend(handles, labels, loc="outside lower center", ncols=min(4, len(labels)), fontsize=8)
+        fig.legend(handles, labels, loc="outside lower center", ncols=_ncols(labels), fontsize=8)
 
 
 def _save(fig: Any, path: Path) -> Path:
@@ -56,7 +62,7 @@ def _label(run: RunData, report: BagReport, many: bool) -> str:
         text = run.path.name
     else:
         text = f"with compensation ({mode})"
-    return f"{text}, {report.timing_mode}" if many and report.timing_mode not in ("offline", "unknown") else text
+    return f"{text}, {report.timing_mode}" if many and report.timing_mode != "unknown" else text
 
 
 def _styles(reports: Sequence[BagReport]) -> list[dict[str, Any]]:
@@ -106,6 +112,14 @@ def plot_position(runs: Sequence[RunData], reports: Sequence[BagReport], path: P
     ref = first.signals.get("reference", t0 * np.nan)
     styles = _styles(reports)
     window = _reversal_window(t0, first.signals.get("reference_velocity", t0 * np.nan))
+    zoom_title = "zoom: first reversal"
+    if window is None and t0.size > 10:  # no reversal in the run: zoom on the largest tracking error
+        err = np.abs(ref - first.signals["theta"])
+        if np.isfinite(err).any():
+            k = int(np.nanargmax(err))
+            span = 0.06 * (t0[-1] - t0[0])
+            window = (float(t0[k] - span), float(t0[k] + 0.4 * span))
+            zoom_title = "zoom: largest error (no reversal)"
     for axis in (ax, zoom):
         axis.plot(t0, _mrad(ref), color="black", lw=1.2, label="reference θ_ref")
         for run, rep, st in zip(runs, reports, styles, strict=True):
@@ -122,6 +136,9 @@ def plot_position(runs: Sequence[RunData], reports: Sequence[BagReport], path: P
         lo, hi = window
         sel = (t0 >= lo) & (t0 <= hi)
         r = _mrad(ref[sel])
+        if zoom_title.startswith("zoom: largest"):  # show the whole excursion, not just the reference
+            parts = [r] + [_mrad(x.signals["theta"][(x.signals["t"] >= lo) & (x.signals["t"] <= hi)]) for x in runs]
+            r = np.concatenate(parts)
         r = r[np.isfinite(r)]
         if r.size:
             span = max(float(r.max() - r.min()), 1e-9)
@@ -129,11 +146,11 @@ def plot_position(runs: Sequence[RunData], reports: Sequence[BagReport], path: P
             zoom.set_ylim(ylo, yhi)
             ax.indicate_inset((lo, ylo, hi - lo, yhi - ylo), inset_ax=None, edgecolor="0.3")
         zoom.set_xlim(lo, hi)
-        zoom.set_title("zoom: first reversal", fontsize=10)
+        zoom.set_title(zoom_title, fontsize=10)
     else:
         zoom.set_visible(False)
     handles, labels = ax.get_legend_handles_labels()
-    fig.legend(handles, labels, loc="outside lower center", ncols=min(4, len(labels)), fontsize=8)
+    fig.legend(handles, labels, loc="outside lower center", ncols=_ncols(labels), fontsize=8)
     return _save(fig, path)
 
 

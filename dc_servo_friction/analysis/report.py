@@ -385,7 +385,8 @@ def comparison_table(reports: Sequence[BagReport]) -> str:
     lines = [head, "-" * len(head)]
     for r in reports:
         m = r.metrics
-        name = r.path.rstrip("/").rsplit("/", 1)[-1]
+        parts = r.path.rstrip("/").rsplit("/", 2)
+        name = "/".join(parts[-2:]) if parts[-1] == "bag" and len(parts) > 1 else parts[-1]
         name = name if len(name) <= 28 else "..." + name[-25:]
         rate = r.loop.achieved_rate_hz if r.loop is not None else math.nan
         lat = r.loop.latency_p99_ms if r.loop is not None else math.nan

@@ -18,6 +18,7 @@ failed node's log is printed. At the end the bag's analysis is printed (dc-servo
 from __future__ import annotations
 
 import argparse
+import contextlib
 import datetime as _dt
 import os
 import signal
@@ -48,18 +49,33 @@ def add_parser(parser: argparse.ArgumentParser) -> None:
     """Register the options of `dc-servo run`."""
     add_config_options(parser)
     parser.add_argument(
-        "--timing", choices=("lockstep", "realtime"), default="lockstep",
+        "--timing",
+        choices=("lockstep", "realtime"),
+        default="lockstep",
         help="timing.mode of the nodes (default lockstep: deterministic, equals dc-servo simulate)",
     )
     parser.add_argument("--out", metavar="DIR", help="run directory: bag, params.yaml, logs/ (default out/run-<time>)")
     parser.add_argument("--storage", choices=("mcap", "sqlite3"), default="mcap", help="bag storage (default mcap)")
-    parser.add_argument("--domain-id", type=int, metavar="N", help="ROS_DOMAIN_ID (default: kept if set, else isolated)")
+    parser.add_argument(
+        "--domain-id", type=int, metavar="N", help="ROS_DOMAIN_ID (default: kept if set, else isolated)"
+    )
     parser.add_argument("--no-recorder", action="store_true", help="run the four loop nodes only (no bag)")
     parser.add_argument("--timeout", type=float, metavar="S", help="wall-time limit of the run (default generous)")
+    parser.add_argument(
+        "--rt-priority",
+        type=int,
+        default=0,
+        metavar="P",
+        help="SCHED_FIFO priority of the drive and controller (and P-1 of model, reference, recorder); 0: off",
+    )
     parser.add_argument("--verbose", action="store_true", help="echo every node's output, prefixed by its name")
     parser.add_argument("--quiet", action="store_true", help="no progress output")
     parser.add_argument(
-        "--node-arg", action="append", default=[], metavar="NODE=ARG", dest="node_args",
+        "--node-arg",
+        action="append",
+        default=[],
+        metavar="NODE=ARG",
+        dest="node_args",
         help=argparse.SUPPRESS,  # extra ROS argument for one node (tests: make a node fail on purpose)
     )
 
@@ -105,6 +121,45 @@ def params_document(values: Mapping[str, Value], per_node: Mapping[str, Mapping[
     return doc
 
 
+#: Node-only timing parameters listed again in each node's section of config/dc_servo.yaml.
+NODE_ONLY: dict[str, tuple[str, ...]] = {
+    "drive": (
+        "timing.drive_state_subscribers",
+        "timing.command_timeout",
+        "timing.busy_wait",
+        "timing.clock_divider",
+        "timing.multiple_publishers",
+        "timing.settle",
+    ),
+    "controller": ("timing.model_timeout",),
+    "model": ("timing.model_lead", "timing.phase"),
+    "reference": ("timing.exit_when_done", "timing.phase"),
+}
+_CONFIG_HEADER = """\
+# Every parameter of the system with its default, in ROS 2 params-file form.
+#
+#   ros2 run dc_servo_friction drive --ros-args --params-file config/dc_servo.yaml
+#   dc-servo simulate --config config/dc_servo.yaml     (dc-servo run --config ... as well)
+#
+# "/**" holds every key of the one schema (dc_servo_friction/core/schema.py; `dc-servo params`
+# lists units, ranges and descriptions); every node declares all of them. The per-node sections
+# repeat the node-only timing.* parameters that matter to that node (same defaults).
+# Regenerate: python -c "from dc_servo_friction.cli.run import write_default_config as w; w()"
+# test/test_nodes_config.py checks that this file equals the schema's defaults.
+"""
+
+
+def write_default_config(path: str | Path = "config/dc_servo.yaml") -> None:
+    """Write the defaults params file (every schema key under ``/**``, node-only keys per node)."""
+    import yaml
+
+    from dc_servo_friction.core.schema import defaults
+
+    d = defaults()
+    doc = params_document(d, {n: {k: d[k] for k in keys} for n, keys in NODE_ONLY.items()})
+    Path(path).write_text(_CONFIG_HEADER + yaml.safe_dump(doc, sort_keys=False, width=120), encoding="utf-8")
+
+
 class Child:
     """One node process; its merged output goes to a log file (and progress lines are parsed)."""
 
@@ -115,9 +170,14 @@ class Child:
         self.progress: tuple[float, float] | None = None
         self._echo = echo
         self._log: IO[str] = log.open("w", encoding="utf-8")
-        self.proc = subprocess.Popen(  # noqa: S603 - our own executables
-            cmd, env=dict(env), stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-            text=True, bufsize=1,
+        self.proc = subprocess.Popen(
+            cmd,
+            env=dict(env),
+            stdin=subprocess.DEVNULL,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+            bufsize=1,
         )
         self._reader = threading.Thread(target=self._read, name=f"log-{name}", daemon=True)
         self._reader.start()
@@ -144,10 +204,8 @@ class Child:
     def signal(self, sig: int) -> None:
         """Send ``sig`` if the process still runs."""
         if self.proc.poll() is None:
-            try:
+            with contextlib.suppress(ProcessLookupError):
                 self.proc.send_signal(sig)
-            except ProcessLookupError:
-                pass
 
     def finish(self) -> None:
         """Wait for the output reader and close the log."""
@@ -204,6 +262,10 @@ def run(args: argparse.Namespace) -> int:
         per_node["recorder"] = {RECORDER_OUTPUT_PARAM: str(bag), RECORDER_STORAGE_PARAM: args.storage}
         # Every data topic waits for its recorder subscription before the loop starts: sample 0 is in the bag.
         values["timing.wait_subscribers"] = 1
+    if args.rt_priority > 0:
+        for n in names:
+            prio = args.rt_priority if n in ("drive", "controller") else max(1, args.rt_priority - 1)
+            per_node.setdefault(n, {})["timing.rt_priority"] = prio
     if args.timing == "lockstep":
         for n in names:
             if n != "drive":

@@ -127,10 +127,13 @@ def run(args: argparse.Namespace) -> int:
             if not all(bool(np.isfinite(v).all()) for v in result.signals.values()):
                 diverged = True
             if out_dir is not None:
-                from dc_servo_friction.analysis.bagio import write_result_bag
+                from dc_servo_friction.analysis.bagio import BagError, write_result_bag
 
                 bag_path = out_dir / name
-                write_result_bag(result, bag_path, storage=args.storage)
+                try:
+                    write_result_bag(result, bag_path, storage=args.storage)
+                except BagError as exc:
+                    raise CliError(str(exc)) from None
                 row["bag"] = str(bag_path)
             rows.append(row)
     print(

@@ -1,5 +1,6 @@
-"""What every node of the system shares: parameters from the one schema, QoS, input checks,
-diagnostics, and the process entry point with its own spin loop and signal handling.
+"""What every node of the system shares: schema parameters, QoS, input checks, diagnostics, main().
+
+The process entry point runs its own spin loop and handles the signals itself.
 
 Nodes are thin adapters: a callback converts a message to floats, calls the core
 (:mod:`dc_servo_friction.core`), and converts back. No equation lives here.
@@ -23,8 +24,10 @@ Design decisions (see also the README's topic contract):
 
 from __future__ import annotations
 
+import gc
 import json
 import math
+import os
 import signal
 import sys
 import time
@@ -379,6 +382,24 @@ def make_executor() -> Any:
         return SingleThreadedExecutor()
 
 
+def apply_rt_priority(node: ServoNode) -> None:
+    """Put every thread of this process (DDS threads included) under SCHED_FIFO at ``timing.rt_priority``.
+
+    Threads created later inherit it. Without the permission the node logs a warning and runs on
+    with ordinary scheduling. Kernel RT throttling (95 % by default) keeps a busy loop from freezing a core.
+    """
+    prio = int(node.timing("rt_priority"))
+    if prio <= 0 or not hasattr(os, "sched_setscheduler"):
+        return
+    try:
+        for tid in os.listdir("/proc/self/task"):
+            os.sched_setscheduler(int(tid), os.SCHED_FIFO, os.sched_param(prio))
+    except (OSError, ValueError) as exc:
+        node.get_logger().warning(f"timing.rt_priority = {prio}: cannot set SCHED_FIFO ({exc}); ordinary scheduling")
+        return
+    node.get_logger().info(f"SCHED_FIFO priority {prio} for every thread")
+
+
 def run_node(name: str, factory: Callable[[], ServoNode], argv: list[str] | None = None) -> int:
     """Process entry point of a node: init, build, loop, report, shut down; return the exit code."""
     args = sys.argv if argv is None else argv
@@ -392,6 +413,11 @@ def run_node(name: str, factory: Callable[[], ServoNode], argv: list[str] | None
         node = factory()
         executor = make_executor()
         executor.add_node(node)
+        apply_rt_priority(node)
+        # Move everything allocated so far (rclpy, numpy, scipy: ~10^5 objects) out of the
+        # collector's reach: a full collection then costs microseconds, not a 10-50 ms pause.
+        gc.collect()
+        gc.freeze()
         code = node.loop(executor, stop)
     except ConfigError as exc:
         print(f"{name}: error: {exc}", file=sys.stderr, flush=True)
@@ -402,7 +428,7 @@ def run_node(name: str, factory: Callable[[], ServoNode], argv: list[str] | None
         if node is not None:
             try:
                 node.print_report()
-            except Exception as exc:  # noqa: BLE001 - the report must not turn a clean exit into a crash
+            except Exception as exc:
                 print(f"{name}: cannot print the timing report: {exc}", file=sys.stderr)
             node.destroy_node()
         rclpy.try_shutdown()

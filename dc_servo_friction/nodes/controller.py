@@ -1,5 +1,7 @@
-"""The `controller` node: core.controller.PositionController (P with gain scheduling -> H_R -> H_inv,
-plus the compensation u_comp = u_hat_A - u_A0 of eqs. 9-10) on ROS topics.
+"""The `controller` node: core.controller.PositionController on ROS topics.
+
+P with gain scheduling -> H_R -> H_inv (eqs. 6, 7, 11) plus the compensation u_comp = u_hat_A - u_A0
+of eqs. 9-10, all in the core.
 
 For every ``drive/state`` sample k it computes r_k from the core reference (the same samples as
 the offline engine and the reference node, so the loop never waits for the reference node), calls
@@ -49,6 +51,8 @@ from dc_servo_friction.nodes.common import (
 )
 
 _STATE_FIELDS = ("position", "velocity", "effort")
+#: (omega_0 [rad/s], i_A0 [A]) of one model sample, or None.
+Model = tuple[float, float] | None
 
 
 class ControllerNode(ServoNode):
@@ -135,7 +139,7 @@ class ControllerNode(ServoNode):
             self.pending.append((k, stamp, th, w, i, t_recv))
             self._drain_pending(t_recv)
             return
-        self._compute(k, stamp, th, w, i, t_recv, self.model_samples.pop(k, None) if self.uses_model else None)
+        self._compute(k, stamp, (th, w, i), t_recv, self.model_samples.pop(k, None) if self.uses_model else None)
 
     def _drain_pending(self, now: int) -> None:
         """Answer the queued lock-step samples whose model sample arrived or timed out, in order."""
@@ -145,16 +149,13 @@ class ControllerNode(ServoNode):
             if model is None and now - t_recv <= self._model_timeout_ns:
                 return
             self.pending.popleft()
-            self._compute(k, stamp, th, w, i, t_recv, model)
+            self._compute(k, stamp, (th, w, i), t_recv, model)
 
-    def _compute(
-        self, k: int, stamp: int, th: float, w: float, i: float, t_recv: int, model: tuple[float, float] | None
-    ) -> None:
+    def _compute(self, k: int, stamp: int, sample: tuple[float, float, float], t_recv: int, model: Model) -> None:
+        """Answer drive sample k: one core step, then drive/command at once, then controller/compensation."""
+        th, w, i = sample
         r, _ = reference_at(self.traj, k)
-        if model is not None:
-            out = self.ctrl.step(r, th, w, i, model[0], model[1])
-        else:
-            out = self.ctrl.step(r, th, w, i)
+        out = self.ctrl.step(r, th, w, i, *model) if model is not None else self.ctrl.step(r, th, w, i)
         m = self._cmd_msg
         set_stamp(m, stamp)
         m.effort = [out.voltage]

@@ -36,7 +36,15 @@ from sensor_msgs.msg import JointState
 
 from dc_servo_friction.core.drive import DcDrive
 from dc_servo_friction.core.params import Config
-from dc_servo_friction.core.timing import NS_PER_S, CommandLatch, Schedule, Verdict, is_sample_stamp, sample_of, stamp_ns
+from dc_servo_friction.core.timing import (
+    NS_PER_S,
+    CommandLatch,
+    Schedule,
+    Verdict,
+    is_sample_stamp,
+    sample_of,
+    stamp_ns,
+)
 from dc_servo_friction.nodes.common import (
     ServoNode,
     StopFlag,

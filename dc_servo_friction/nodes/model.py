@@ -5,7 +5,10 @@ one-period delay), so its sample j is a deterministic function of j. The node ke
 critical path by running ``timing.model_lead`` samples ahead: when ``drive/state`` says sample k
 is due, it computes and publishes samples up to k + lead on ``model/state`` (theta_0, omega_0,
 effort i_A0) and ``model/command`` (effort u_A0), all stamped with their own sample time. The
-controller therefore finds model sample k before drive sample k arrives and never waits for it.
+controller therefore finds model sample k before drive sample k arrives and never waits for it;
+samples 0..lead are published as soon as the node is ready, before the drive's sample 0. In real
+time the publishing happens ``timing.phase`` of a period after the drive's sample, off the
+critical path (drive -> controller -> drive).
 
 A model started late, or restarted, replays samples 0..k-1 unpublished (microseconds each) and
 then publishes from k on, so its samples are always those of a model that ran from sample 0. A
@@ -112,8 +115,8 @@ class ModelNode(ServoNode):
             self.reject("drive/state", f"{verdict.value}: stamp {stamp} ns, newest accepted {self.gate.last_ns} ns")
             return
         k = sample_of(stamp, self.dt_s)
-        if self.publish_floor < 0:
-            self.publish_floor = k  # joined late: replay 0..k-1 unpublished, publish from k on
+        if self.last_k < 0 and k >= self.next:
+            self.publish_floor = k  # joined a running drive: replay 0..k-1 unpublished, publish from k on
         if verdict is Gate.RESTART:
             self.loop_model.reset()
             self.next = 0
@@ -149,6 +152,9 @@ class ModelNode(ServoNode):
         if stop:
             return 0
         self.sub_state = self.create_subscription(JointState, "drive/state", self._on_state, self.qos)
+        # A run starts at sample 0: publish 0..lead now, before the drive's first sample asks for them.
+        self.publish_floor = 0
+        self._advance(self.lead)
         while not stop:
             due = self.due
             executor.spin_once(timeout_sec=0.1 if due is None else max(0.0, (due[1] - time.monotonic_ns()) / NS_PER_S))

@@ -16,7 +16,9 @@ Parameters (all read-only):
 * ``storage`` (string): ``mcap`` (default) or ``sqlite3``.
 * ``flush_period`` (double, s, default 0.1): the writer closes the MCAP chunk and flushes the file
   (sqlite3: commits) this often. It bounds what a SIGKILL loses: the messages of the last
-  flush_period plus those still queued (measured: see test/test_recorder.py).
+  flush_period plus those still queued. Measured (test/test_recorder.py, 8 topics at 1 kHz, 2-core
+  machine at load 5): 34 to 114 ms of messages lost, MCAP and sqlite3 alike; the bag then reads with
+  ``dc-servo analyze --allow-truncated`` up to the cut.
 * ``queue_size`` (integer, messages, default 200000): bound of the queue between the callbacks and
   the writer thread; messages that find it full are dropped and counted (diagnostics key
   ``dropped_messages``, custom_data ``recorder_dropped``, shutdown report).
@@ -25,6 +27,10 @@ Parameters (all read-only):
 * every parameter of the schema (:mod:`dc_servo_friction.core.schema`), normally from the run's
   shared params file (section ``/**``), as every node takes them: they give the bag's custom_data
   ``config``, ``timing_mode`` (``timing.mode``), ``compensation_mode``, ``reference`` and ``gain``.
+
+Diagnostics (status ``/recorder``): ``received <topic>`` per topic, ``received_messages``,
+``written_messages``, ``dropped_messages``, ``queue_length``, ``max_queue_length``, ``flushes``,
+``max_flush_ms``, plus the keys every node publishes.
 
 custom_data also holds the package version, git revision, start time and, best effort, the
 parameters of every other node of the graph (fetched through their parameter services when they
