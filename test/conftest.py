@@ -68,6 +68,13 @@ def ros_network() -> Iterator[dict[str, str]]:
         yield ros_vars
 
 
+def pytest_configure(config: pytest.Config) -> None:
+    """Apply the same variables before collection, for test modules that touch ROS when imported."""
+    os.environ.update(_isolated_ros_vars())
+    for key in OFF_LOOPBACK_VARS:
+        os.environ.pop(key, None)
+
+
 def pytest_report_header() -> str:
     """Say which ROS domain this run uses (the one ``ros_network`` sets), to find its traffic."""
     ros_vars = _isolated_ros_vars()

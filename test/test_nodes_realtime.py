@@ -20,6 +20,7 @@ from __future__ import annotations
 import itertools
 import math
 import re
+import time
 from pathlib import Path
 
 import pytest
@@ -79,7 +80,7 @@ def test_realtime_run_samples_and_faults(tmp_path: Path) -> None:
         # --- 1. the 2 s run
         probe.wait_for(lambda: ref.proc.poll() is not None, 60.0, "the reference to finish")
         assert ref.proc.returncode == 0, ref.stderr
-        probe.wait_for(lambda: len(_ks(rec["model/state"], n)) >= n, 10.0, "every model sample")
+        probe.wait_for(lambda: len(_ks(rec["model/state"], n)) >= n, 30.0, "every model sample")
         probe.spin_for(0.2)
         ks = {t: _ks(rec[t], n) for t in TOPICS}
         assert ks["reference"] == list(range(n))
@@ -148,11 +149,18 @@ def test_realtime_run_samples_and_faults(tmp_path: Path) -> None:
         probe.wait_for(lambda: "fresh commands" in drive.stderr.split("SAFE STATE")[-1], 30.0, "fresh commands")
         # --- 5. model killed: u_comp fades out (no jump), reported
         model.kill()
+        killed_at = time.monotonic()
         probe.wait_for(lambda: "u_comp fades out" in ctrl2.stderr, 10.0, "the controller's fallback")
-        probe.spin_for(0.3)
-        comp = [m.effort[0] for m in rec["controller/compensation"][-100:]]
+        probe.spin_for(0.5)
+        after = [
+            m.effort[0]
+            for m, at in zip(rec["controller/compensation"], probe.arrivals["controller/compensation"], strict=True)
+            if at > killed_at + 0.3
+        ]
         fade = math.exp(-DT_NS * 1e-9 / FALLBACK_TAU_S)
-        assert all(abs(b - a * fade) <= 1e-12 for a, b in itertools.pairwise(comp)), comp[:5]
+        assert after, "no compensation samples after the model was killed"
+        # The documented bound: |u_comp| shrinks by exp(-dt/tau) per sample, so no voltage jump.
+        assert all(abs(b - a * fade) <= 1e-12 for a, b in itertools.pairwise(after)), after[:5]
         # --- 6. drive restarted: the controller resets its filters (no stale state)
         assert drive.stop() == 0
         cluster.start("drive", {**params, "timing.drive_state_subscribers": 2})

@@ -117,6 +117,14 @@ def test_launcher_without_its_console_script_fails_loudly(tmp_path: Path) -> Non
     assert "no console script" in done.stderr
 
 
+def test_child_processes_inherit_loopback_discovery_and_the_run_domain(ros_network, tmp_path: Path) -> None:
+    code = "import os; print(os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'], os.environ['ROS_DOMAIN_ID'])"
+    done = run(python(code), env=os.environ.copy(), cwd=tmp_path)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.split() == ["LOCALHOST", ros_network["ROS_DOMAIN_ID"]]
+    assert 0 < int(ros_network["ROS_DOMAIN_ID"]) <= 232, "not the shared default 0, and a valid Fast DDS domain"
+
+
 # --- the ros2 run lookup that the install tests rely on ---------------------------------------------------
 
 

@@ -171,7 +171,11 @@ def test_sigkill_loses_at_most_the_last_flush_period(domain: int, probe: RosProb
     kill_at = start + 1.5
     while True:
         now = time.monotonic()
-        if now >= kill_at:
+        # Kill only once a flush has reached the file: on a loaded machine the first flush can come late,
+        # and a kill before it would test nothing but an empty file.
+        mcap_file = bag / "bag.mcap"
+        flushed = mcap_file.is_file() and mcap_file.stat().st_size > 4096
+        if now >= kill_at and (flushed or now >= start + 30.0):
             break
         target = start + k * 1e-3  # 1 kHz pacing of the synthetic loop
         if now < target:
