@@ -128,7 +128,9 @@ def robustness_table(base: Config) -> tuple[str, list[dict[str, object]]]:
             e = rms_error(res)
             ratio = none / e if e > 0 else math.inf
             cells.append(fmt_ratio(ratio))
-            rows.append({"case": label, "mode": mode, **extra, "rms_error_rad": e, "none_rms_rad": none, "ratio": ratio})
+            rows.append(
+                {"case": label, "mode": mode, **extra, "rms_error_rad": e, "none_rms_rad": none, "ratio": ratio}
+            )
         lines.append("| " + " | ".join(cells) + " |")
     lines.append("")
     lines.append(
@@ -177,7 +179,10 @@ def gain_table(base: Config) -> tuple[str, list[dict[str, object]]]:
 def model_following_table(base: Config) -> tuple[str, list[dict[str, object]]]:
     """Table 1b: the model_following reading vs its Q time constant (its integral action 1/(2 tau))."""
     none = rms_error(simulate(with_overrides(base, compensation={"mode": "none"})))
-    lines = ["| tau_q_model_following [s] | integral action 1/(2 tau) [1/s] | RMS e [rad] | vs none |", "|---|---|---|---|"]
+    lines = [
+        "| tau_q_model_following [s] | integral action 1/(2 tau) [1/s] | RMS e [rad] | vs none |",
+        "|---|---|---|---|",
+    ]
     rows: list[dict[str, object]] = []
     for tau in (0.5e-3, 1e-3, 2e-3, 5e-3, 10e-3, 20e-3, 50e-3, 100e-3):
         res = simulate(with_overrides(base, compensation={"mode": "model_following", "tau_q_model_following": tau}))
@@ -196,8 +201,10 @@ def speed_section(base: Config, repeats: int = 5) -> tuple[str, dict[str, float]
     for mode in ("none", base.compensation.mode):
         rtfs = [simulate(with_overrides(base, compensation={"mode": mode})).realtime_factor for _ in range(repeats)]
         out[f"rtf_{mode}"] = statistics.median(rtfs)
-        lines.append(f"| engine real-time factor, paper, {mode} (drive + model + controller) | "
-                     f"{statistics.median(rtfs):.0f}x | {', '.join(f'{x:.0f}' for x in rtfs)} |")
+        lines.append(
+            f"| engine real-time factor, paper, {mode} (drive + model + controller) | "
+            f"{statistics.median(rtfs):.0f}x | {', '.join(f'{x:.0f}' for x in rtfs)} |"
+        )
     drive = DcDrive(base.drive, base.friction, base.control.dt_s)
     costs = []
     for _ in range(repeats):
@@ -207,8 +214,10 @@ def speed_section(base: Config, repeats: int = 5) -> tuple[str, dict[str, float]
             drive.step(0.5 if (k // 500) % 2 else -0.5)
         costs.append((time.perf_counter() - t0) / n * 1e6)
     out["drive_period_us"] = statistics.median(costs)
-    lines.append(f"| one drive period ({base.drive.substeps} LuGre sub-steps) | {statistics.median(costs):.1f} us | "
-                 f"{', '.join(f'{x:.1f}' for x in costs)} |")
+    lines.append(
+        f"| one drive period ({base.drive.substeps} LuGre sub-steps) | {statistics.median(costs):.1f} us | "
+        f"{', '.join(f'{x:.1f}' for x in costs)} |"
+    )
     return "\n".join(lines), out
 
 

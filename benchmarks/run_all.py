@@ -31,7 +31,9 @@ def machine() -> str:
                 break
     except OSError:
         pass
-    return f"{os.cpu_count()} cores, {cpu}, Python {platform.python_version()}, {platform.system()} {platform.release()}"
+    return (
+        f"{os.cpu_count()} cores, {cpu}, Python {platform.python_version()}, {platform.system()} {platform.release()}"
+    )
 
 
 def run(cmd: list[str], timeout: float) -> subprocess.CompletedProcess[str]:
@@ -46,11 +48,27 @@ def figures(python: str) -> str:
     shutil.rmtree(out, ignore_errors=True)
     shutil.rmtree(FIGURES, ignore_errors=True)
     FIGURES.mkdir(parents=True, exist_ok=True)
-    sim = [python, "-m", "dc_servo_friction.cli.main", "simulate", "--compare", "none,inverse_model", "--quiet", "--out", str(out)]
+    sim = [
+        python,
+        "-m",
+        "dc_servo_friction.cli.main",
+        "simulate",
+        "--compare",
+        "none,inverse_model",
+        "--quiet",
+        "--out",
+        str(out),
+    ]
     run(sim, 600)
     ana = [
-        python, "-m", "dc_servo_friction.cli.main", "analyze",
-        str(out / "paper_none"), str(out / "paper_inverse_model"), "--plot", str(FIGURES),
+        python,
+        "-m",
+        "dc_servo_friction.cli.main",
+        "analyze",
+        str(out / "paper_none"),
+        str(out / "paper_inverse_model"),
+        "--plot",
+        str(FIGURES),
     ]
     res = run(ana, 600)
     pngs = sorted(p.name for p in FIGURES.glob("*.png"))
@@ -80,7 +98,17 @@ def main(argv: list[str] | None = None) -> int:
     parts = [header]
     md = ROOT / "out" / "bench-offline.md"
     md.parent.mkdir(parents=True, exist_ok=True)
-    run([python, "benchmarks/bench_offline.py", "--markdown", str(md), "--json", str(ROOT / "out" / "bench-offline.json")], 1800)
+    run(
+        [
+            python,
+            "benchmarks/bench_offline.py",
+            "--markdown",
+            str(md),
+            "--json",
+            str(ROOT / "out" / "bench-offline.json"),
+        ],
+        1800,
+    )
     parts.append("## Offline engine\n\n" + md.read_text(encoding="utf-8"))
     parts.append(figures(python))
     ros = ROOT / "benchmarks" / "bench_ros.py"

@@ -112,7 +112,7 @@ def test_plant_stays_finite_and_within_its_limits(d: DriveParams, data: st.DataO
     amplitude=log_uniform(1.0e-4, 1.0),
     frequency=log_uniform(0.05, 5.0),
 )
-def test_closed_loop_stays_finite_for_random_plants_and_references(
+def test_closed_loop_stays_finite_for_random_plants_and_references(  # noqa: PLR0917
     d: DriveParams, data: st.DataObject, mode: str, name: str, amplitude: float, frequency: float
 ) -> None:
     f = data.draw(frictions(j=d.J))
