@@ -9,13 +9,16 @@ from __future__ import annotations
 
 import argparse
 import datetime as dt
+import json
 import os
 import platform
 import shutil
+import statistics
 import subprocess
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 ROOT = Path(__file__).resolve().parent.parent
 FIGURES = ROOT / "docs" / "figures"
@@ -81,10 +84,99 @@ def figures(python: str) -> str:
     )
 
 
+def _bench_ros(python: str, extra: list[str], tag: str) -> dict[str, Any]:
+    out = ROOT / "out" / f"bench-ros-{tag}.json"
+    run([python, "benchmarks/bench_ros.py", *extra, "--json", str(out)], 3600)
+    return dict(json.loads(out.read_text(encoding="utf-8")))
+
+
+def _median(values: list[float | None]) -> float | None:
+    clean = [float(v) for v in values if v is not None]
+    return statistics.median(clean) if clean else None
+
+
+def ros_section(python: str, duration: float, repeats: int, rt_priority: int) -> str:
+    """Section 4: real time (median of repeats, with and without real-time priority, with a CPU hog), lock-step."""
+    cmd_rt = ["--duration", f"{duration:g}", "--lockstep-duration", "10"]
+    lines = [
+        "## 4. The ROS system (five processes: drive, model, controller, reference, recorder)",
+        "",
+        "Real time at 1 kHz. *In time* = the drive's tick found the command answering the previous sample "
+        "(deadline: one period). Medians over the runs; each run's full table is below.",
+        "",
+        "| setting | command | commands in time | latency p50 / p99 / max [ms] | achieved rate [Hz] | "
+        "drift [ms] | skipped periods | lock-step periods / s |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    details: list[str] = []
+    settings = [
+        (f"SCHED_FIFO priority {rt_priority}", [*cmd_rt, "--rt-priority", str(rt_priority)], repeats),
+        ("default scheduling", [*cmd_rt, "--skip-lockstep"], repeats),
+    ]
+    for label, extra, n in settings:
+        docs = [_bench_ros(python, extra, f"{label[:8].replace(' ', '_')}-{i}") for i in range(n)]
+        rts = [next((r for r in d["results"] if r["mode"] == "realtime"), None) for d in docs]
+        lss = [next((r for r in d["results"] if r["mode"] == "lockstep"), None) for d in docs]
+        rts_ok = [r for r in rts if r is not None]
+
+        def med(key: str, sub: str | None = None, runs: list[dict[str, Any]] = rts_ok) -> str:
+            vals = [(r[key].get(sub) if sub else r[key]) for r in runs]
+            m = _median(vals)
+            return "-" if m is None else f"{m:.4g}"
+
+        frac = _median([r["in_time_fraction"] for r in rts_ok])
+        ls = [r for r in lss if r is not None]
+        lines.append(
+            f"| {label} | `python benchmarks/bench_ros.py {' '.join(extra)}` (x{n}) | "
+            f"{'-' if frac is None else f'{100 * frac:.2f} %'} | "
+            f"{med('command_latency_ms', 'p50')} / {med('command_latency_ms', 'p99')} / "
+            f"{med('command_latency_ms', 'max')} | {med('achieved_rate_hz')} | {med('drift_ms')} | "
+            f"{med('skipped_periods')} | {med('lockstep_periods_per_wall_s', runs=ls) if ls else '-'} |"
+        )
+        for i, d in enumerate(docs):
+            details.append(f"#### {label}, run {i + 1} (load before: {d.get('load_average_before')})\n")
+            details.append(_table(d["results"]) + "\n")
+    # Load test: the same real-time run with a bounded busy loop on the other core.
+    hog = subprocess.Popen(
+        [
+            python,
+            "-c",
+            f"import time\nend = time.monotonic() + {duration + 40:g}\nwhile time.monotonic() < end:\n    pass",
+        ]
+    )
+    try:
+        doc = _bench_ros(python, [*cmd_rt, "--skip-lockstep", "--rt-priority", str(rt_priority)], "hog")
+    finally:
+        hog.kill()
+        hog.wait()
+    rt = next((r for r in doc["results"] if r["mode"] == "realtime"), None)
+    if rt is not None:
+        lat = rt["command_latency_ms"]
+        lines.append(
+            f"| with a CPU hog (busy loop), priority {rt_priority} | `python benchmarks/bench_ros.py "
+            f"{' '.join(cmd_rt)} --skip-lockstep --rt-priority {rt_priority}` + busy loop (x1) | "
+            f"{100 * rt['in_time_fraction']:.2f} % | {lat.get('p50')} / {lat.get('p99')} / {lat.get('max')} | "
+            f"{rt['achieved_rate_hz']} | {rt['drift_ms']} | {rt['skipped_periods']} | - |"
+        )
+        details.append(f"#### with a CPU hog (load before: {doc.get('load_average_before')})\n")
+        details.append(_table(doc["results"]) + "\n")
+    lines += ["", "Targets: commands in time >= 99 %; lock-step >= 1000 periods per wall second.", ""]
+    return "\n".join(lines + details)
+
+
+def _table(results: list[dict[str, Any]]) -> str:
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    from bench_ros import table
+
+    return str(table(results))
+
+
 def main(argv: list[str] | None = None) -> int:
     """Write BENCHMARKS.md."""
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--ros-duration", type=float, default=30.0, help="seconds per real-time ROS run (default 30)")
+    parser.add_argument("--repeats", type=int, default=3, help="real-time runs per setting (default 3, median)")
+    parser.add_argument("--rt-priority", type=int, default=20, help="SCHED_FIFO priority of the first setting")
     parser.add_argument("--skip-ros", action="store_true", help="offline sections only")
     args = parser.parse_args(argv)
     python = sys.executable
@@ -111,17 +203,8 @@ def main(argv: list[str] | None = None) -> int:
     )
     parts.append("## Offline engine\n\n" + md.read_text(encoding="utf-8"))
     parts.append(figures(python))
-    ros = ROOT / "benchmarks" / "bench_ros.py"
-    if not args.skip_ros and ros.exists():
-        ros_md = ROOT / "out" / "bench-ros.md"
-        run(
-            [python, str(ros), "--duration", f"{args.ros_duration:g}", "--repeats", "3", "--markdown", str(ros_md)],
-            3600,
-        )
-        parts.append(
-            f"## 4. The ROS system\n\n`python benchmarks/bench_ros.py --duration {args.ros_duration:g} --repeats 3`\n\n"
-            + ros_md.read_text(encoding="utf-8")
-        )
+    if not args.skip_ros:
+        parts.append(ros_section(python, args.ros_duration, args.repeats, args.rt_priority))
     parts.append(f"\n_Total time of `make bench`: {time.perf_counter() - started:.0f} s._\n")
     (ROOT / "BENCHMARKS.md").write_text("\n".join(parts), encoding="utf-8")
     print(f"[bench] wrote {ROOT / 'BENCHMARKS.md'}", file=sys.stderr)

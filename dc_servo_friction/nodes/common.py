@@ -54,7 +54,7 @@ from dc_servo_friction.contract import JOINT_NAME
 from dc_servo_friction.core.params import Config
 from dc_servo_friction.core.reference import Trajectory, sample
 from dc_servo_friction.core.schema import SCHEMA, SPECS, ConfigError, ParamSpec, Value, suggest, validate_value
-from dc_servo_friction.core.timing import NS_PER_S, Stats
+from dc_servo_friction.core.timing import NS_PER_S, Gate, StampGate, Stats
 
 #: Depth of the reliable keep-last history of every data topic (see the module docstring).
 QOS_DEPTH = 1000
@@ -126,6 +126,10 @@ def joint_state() -> JointState:
     msg = JointState()
     msg.name = [JOINT_NAME]
     return msg
+
+
+#: Fields every drive/state message must carry (theta, omega, i_A).
+DRIVE_STATE_FIELDS = ("position", "velocity", "effort")
 
 
 def check_joint_state(msg: JointState, required: Iterable[str]) -> str | None:
@@ -273,6 +277,23 @@ class ServoNode(Node):
         return out
 
     # ---- inputs -----------------------------------------------------------------------------
+    def accept_drive_state(self, msg: JointState, gate: StampGate) -> tuple[int, Gate] | None:
+        """Validate one drive/state message (fields, then stamp); drop and count it if it is bad.
+
+        Returns:
+            (stamp [ns], verdict OK or RESTART) for a usable sample, else None (already rejected).
+        """
+        reason = check_joint_state(msg, DRIVE_STATE_FIELDS)
+        if reason is not None:
+            self.reject("drive/state", reason)
+            return None
+        stamp = stamp_of(msg)
+        verdict = gate.check(stamp)
+        if verdict is Gate.PAST or verdict is Gate.FUTURE:
+            self.reject("drive/state", f"{verdict.value}: stamp {stamp} ns, newest accepted {gate.last_ns} ns")
+            return None
+        return stamp, verdict
+
     def reject(self, topic: str, reason: str) -> None:
         """Drop one input message: count it (diagnostics) and log at a limited rate.
 

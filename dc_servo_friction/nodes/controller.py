@@ -37,6 +37,7 @@ from dc_servo_friction.core.engine import gain_for
 from dc_servo_friction.core.params import Config
 from dc_servo_friction.core.timing import NS_PER_S, Gate, StampGate, sample_of
 from dc_servo_friction.nodes.common import (
+    DRIVE_STATE_FIELDS,
     ServoNode,
     StopFlag,
     check_joint_state,
@@ -50,7 +51,6 @@ from dc_servo_friction.nodes.common import (
     wait_log,
 )
 
-_STATE_FIELDS = ("position", "velocity", "effort")
 #: (omega_0 [rad/s], i_A0 [A]) of one model sample, or None.
 Model = tuple[float, float] | None
 
@@ -99,7 +99,7 @@ class ControllerNode(ServoNode):
 
     # ---- inputs -----------------------------------------------------------------------------
     def _on_model(self, msg: JointState) -> None:
-        reason = check_joint_state(msg, _STATE_FIELDS)
+        reason = check_joint_state(msg, DRIVE_STATE_FIELDS)
         if reason is not None:
             self.reject("model/state", reason)
             return
@@ -116,15 +116,10 @@ class ControllerNode(ServoNode):
 
     def _on_state(self, msg: JointState) -> None:
         t_recv = time.monotonic_ns()
-        reason = check_joint_state(msg, _STATE_FIELDS)
-        if reason is not None:
-            self.reject("drive/state", reason)
+        accepted = self.accept_drive_state(msg, self.gate)
+        if accepted is None:
             return
-        stamp = stamp_of(msg)
-        verdict = self.gate.check(stamp)
-        if verdict is Gate.PAST or verdict is Gate.FUTURE:
-            self.reject("drive/state", f"{verdict.value}: stamp {stamp} ns, newest accepted {self.gate.last_ns} ns")
-            return
+        stamp, verdict = accepted
         if verdict is Gate.RESTART:
             self.ctrl.reset()
             self.model_samples.clear()

@@ -31,13 +31,11 @@ from dc_servo_friction.core.timing import NS_PER_S, Gate, StampGate, sample_of, 
 from dc_servo_friction.nodes.common import (
     ServoNode,
     StopFlag,
-    check_joint_state,
     data_qos,
     joint_state,
     reference_at,
     run_node,
     set_stamp,
-    stamp_of,
     trajectory_of,
     wait_log,
 )
@@ -105,15 +103,10 @@ class ModelNode(ServoNode):
             self.samples += 1
 
     def _on_state(self, msg: JointState) -> None:
-        reason = check_joint_state(msg, ("position", "velocity", "effort"))
-        if reason is not None:
-            self.reject("drive/state", reason)
+        accepted = self.accept_drive_state(msg, self.gate)
+        if accepted is None:
             return
-        stamp = stamp_of(msg)
-        verdict = self.gate.check(stamp)
-        if verdict is Gate.PAST or verdict is Gate.FUTURE:
-            self.reject("drive/state", f"{verdict.value}: stamp {stamp} ns, newest accepted {self.gate.last_ns} ns")
-            return
+        stamp, verdict = accepted
         k = sample_of(stamp, self.dt_s)
         if self.last_k < 0 and k >= self.next:
             self.publish_floor = k  # joined a running drive: replay 0..k-1 unpublished, publish from k on

@@ -27,12 +27,10 @@ from dc_servo_friction.core.timing import NS_PER_S, Gate, StampGate, sample_of, 
 from dc_servo_friction.nodes.common import (
     ServoNode,
     StopFlag,
-    check_joint_state,
     data_qos,
     joint_state,
     run_node,
     set_stamp,
-    stamp_of,
     trajectory_of,
     wait_log,
 )
@@ -71,15 +69,10 @@ class ReferenceNode(ServoNode):
         self.next = min(upto, self.n)
 
     def _on_state(self, msg: JointState) -> None:
-        reason = check_joint_state(msg, ("position", "velocity", "effort"))
-        if reason is not None:
-            self.reject("drive/state", reason)
+        accepted = self.accept_drive_state(msg, self.gate)
+        if accepted is None:
             return
-        stamp = stamp_of(msg)
-        verdict = self.gate.check(stamp)
-        if verdict is Gate.PAST or verdict is Gate.FUTURE:
-            self.reject("drive/state", f"{verdict.value}: stamp {stamp} ns, newest accepted {self.gate.last_ns} ns")
-            return
+        stamp, verdict = accepted
         k = sample_of(stamp, self.dt_s)
         if verdict is Gate.RESTART:
             self.next, self.done = 0, False
