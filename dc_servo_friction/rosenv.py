@@ -33,6 +33,9 @@ def ros_env(
     env = dict(os.environ if base is None else base)
     if force_localhost:
         env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+        # Nothing may point discovery elsewhere: static peers and Fast DDS profile files go too.
+        for name in ("ROS_STATIC_PEERS", "FASTDDS_DEFAULT_PROFILES_FILE", "FASTRTPS_DEFAULT_PROFILES_FILE"):
+            env.pop(name, None)
     else:
         env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     if domain_id is not None:

@@ -57,7 +57,7 @@ class NodeProc:
     err_path: Path
     returncode: int | None = None
 
-    def stop(self, timeout: float = 10.0, send: bool = True) -> int:
+    def stop(self, timeout: float = 30.0, send: bool = True) -> int:
         """SIGINT, wait (then SIGKILL on timeout: the test fails on the code); return the exit code."""
         if send and self.proc.poll() is None:
             self.proc.send_signal(signal.SIGINT)

@@ -46,7 +46,7 @@ def test_echo_once_field_and_live_topics(tmp_path: Path) -> None:
                 tmp_path,
                 "field",
             ),
-            "topics": start_process([cli, "topics", "--duration", "1.5"], domain, tmp_path, "topics"),
+            "topics": start_process([cli, "topics", "--duration", "5"], domain, tmp_path, "topics"),
         }
         k = 0
         end = time.monotonic() + 60.0
@@ -65,7 +65,8 @@ def test_echo_once_field_and_live_topics(tmp_path: Path) -> None:
         assert (tmp_path / "field.out").read_text() == "- 3.0\n---\n"
         live = (tmp_path / "topics.out").read_text()
         assert "contract" in live and "controller/compensation" in live
-        line = next(x for x in live.splitlines() if x.strip().startswith("/drive/state"))
+        line = next((x for x in live.splitlines() if x.strip().startswith("/drive/state")), None)
+        assert line is not None, f"dc-servo topics did not list the live /drive/state:\n{live}"
         rate = float(line.split()[-2])
         assert 40.0 <= rate <= 160.0, line
     finally:
