@@ -32,7 +32,7 @@ from typing import Any
 
 import yaml
 
-from dc_servo_friction.cli.run import STOP_ORDER, node_command, params_document, recorder_available
+from dc_servo_friction.cli.run import STOP_ORDER, add_rt_priority, node_command, params_document, recorder_available
 from dc_servo_friction.rosenv import pick_domain_id, ros_env
 
 CLK_TCK = os.sysconf("SC_CLK_TCK")
@@ -65,10 +65,7 @@ def run_system(mode: str, duration_s: float, tmp: Path, recorder: bool, rt_prior
     per_node: dict[str, dict[str, Any]] = {"drive": {"timing.drive_state_subscribers": 4 if recorder else 3}}
     if recorder:
         per_node["recorder"] = {"output": str(tmp / f"bag-{mode}"), "storage": "mcap"}
-    if rt_priority > 0:
-        for n in names:
-            prio = rt_priority if n in ("drive", "controller") else max(1, rt_priority - 1)
-            per_node.setdefault(n, {})["timing.rt_priority"] = prio
+    add_rt_priority(per_node, rt_priority)
     params = tmp / f"params-{mode}.yaml"
     params.write_text(yaml.safe_dump(params_document(values, per_node), sort_keys=False))
     env = ros_env(domain_id=pick_domain_id(salt=hash(mode) % 50), force_localhost=True)

@@ -45,6 +45,22 @@ RECORDER_OUTPUT_PARAM = "output"
 RECORDER_STORAGE_PARAM = "storage"
 
 
+#: The nodes on the loop's critical path (drive -> controller -> drive).
+CRITICAL_NODES = ("drive", "controller")
+
+
+def add_rt_priority(per_node: dict[str, dict[str, Any]], priority: int) -> None:
+    """Give the critical-path nodes SCHED_FIFO at ``priority`` (0: none); the others keep ordinary scheduling.
+
+    All five nodes together need about 1.9 of this machine's 2 cores at 1 kHz. Under SCHED_FIFO for all
+    of them the kernel's real-time throttling (95 % of each second) pauses the whole loop; with only the
+    drive and the controller real-time (about 1.05 cores) it never engages (README, "Performance").
+    """
+    if priority > 0:
+        for n in CRITICAL_NODES:
+            per_node.setdefault(n, {})["timing.rt_priority"] = priority
+
+
 def add_parser(parser: argparse.ArgumentParser) -> None:
     """Register the options of `dc-servo run`."""
     add_config_options(parser)
@@ -66,7 +82,7 @@ def add_parser(parser: argparse.ArgumentParser) -> None:
         type=int,
         default=0,
         metavar="P",
-        help="SCHED_FIFO priority of the drive and controller (and P-1 of model, reference, recorder); 0: off",
+        help="SCHED_FIFO priority of the drive and controller (the others keep ordinary scheduling); 0: off",
     )
     parser.add_argument("--verbose", action="store_true", help="echo every node's output, prefixed by its name")
     parser.add_argument("--quiet", action="store_true", help="no progress output")
@@ -262,10 +278,7 @@ def run(args: argparse.Namespace) -> int:
         per_node["recorder"] = {RECORDER_OUTPUT_PARAM: str(bag), RECORDER_STORAGE_PARAM: args.storage}
         # Every data topic waits for its recorder subscription before the loop starts: sample 0 is in the bag.
         values["timing.wait_subscribers"] = 1
-    if args.rt_priority > 0:
-        for n in names:
-            prio = args.rt_priority if n in ("drive", "controller") else max(1, args.rt_priority - 1)
-            per_node.setdefault(n, {})["timing.rt_priority"] = prio
+    add_rt_priority(per_node, args.rt_priority)
     if args.timing == "lockstep":
         for n in names:
             if n != "drive":

@@ -144,7 +144,9 @@ class DcDrive:
         h = self.h
         th, w, i, z = self.theta, self.omega, self.current, self.z
         p01, p02, p11, p12, p21, p22 = self._p01, self._p02, self._p11, self._p12, self._p21, self._p22
-        gu0, gu1, gu2, gt0, gt1, gt2 = self._gu0, self._gu1, self._gu2, self._gt0, self._gt1, self._gt2
+        gt0, gt1, gt2 = self._gt0, self._gt1, self._gt2
+        # The voltage is held over the period: its contribution to each sub-step is a constant.
+        cu0, cu1, cu2 = self._gu0 * u, self._gu1 * u, self._gu2 * u
         f_sum = 0.0
         isat = False
         fp = self.friction
@@ -157,9 +159,9 @@ class DcDrive:
                 t_load = f_bristle - sigma1 * w + t_ext
                 f_sum += f_bristle + alpha2 * w
                 th, w, i = (
-                    th + p01 * w + p02 * i + gu0 * u + gt0 * t_load,
-                    p11 * w + p12 * i + gu1 * u + gt1 * t_load,
-                    p21 * w + p22 * i + gu2 * u + gt2 * t_load,
+                    th + p01 * w + p02 * i + cu0 + gt0 * t_load,
+                    p11 * w + p12 * i + cu1 + gt1 * t_load,
+                    p21 * w + p22 * i + cu2 + gt2 * t_load,
                 )
                 if i > i_max:
                     i, isat = i_max, True
@@ -169,9 +171,9 @@ class DcDrive:
         else:
             for _ in range(self.substeps):
                 th, w, i = (
-                    th + p01 * w + p02 * i + gu0 * u + gt0 * t_ext,
-                    p11 * w + p12 * i + gu1 * u + gt1 * t_ext,
-                    p21 * w + p22 * i + gu2 * u + gt2 * t_ext,
+                    th + p01 * w + p02 * i + cu0 + gt0 * t_ext,
+                    p11 * w + p12 * i + cu1 + gt1 * t_ext,
+                    p21 * w + p22 * i + cu2 + gt2 * t_ext,
                 )
                 if i > i_max:
                     i, isat = i_max, True
