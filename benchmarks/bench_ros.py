@@ -137,6 +137,17 @@ def run_system(mode: str, duration_s: float, tmp: Path, recorder: bool, rt_prior
         "nodes": nodes,
         "exit_codes": codes,
     }
+    rec = reports.get("recorder", {})
+    if rec:
+        drive_state = int(rec.get("received /drive/state", 0))
+        res["recorder"] = {
+            "drive_state_received": drive_state,
+            "drive_state_received_pct": round(100.0 * drive_state / d["samples"], 2) if d.get("samples") else None,
+            "written": int(rec.get("written_messages", 0)),
+            "lost_in_transport": int(rec.get("lost_in_transport", 0)),
+            "dropped": int(rec.get("dropped_messages", 0)),
+            "max_queue": int(rec.get("max_queue_length", 0)),
+        }
     if mode == "realtime":
         res.update(
             in_time_fraction=round(c.get("ticks_in_time", 0) / ticks, 5) if ticks else None,
@@ -176,6 +187,14 @@ def table(results: list[dict[str, Any]]) -> str:
         ]
     if ls:
         lines.append(f"| lock-step periods per wall second | {ls['lockstep_periods_per_wall_s']} | >= 1000 |")
+    for r in results:
+        rec = r.get("recorder")
+        if rec:
+            lines.append(
+                f"| {r['mode']} recorder: drive/state samples received / written / lost in transport (counted) / "
+                f"dropped (queue) / max queue | {rec['drive_state_received_pct']} % / {rec['written']} / "
+                f"{rec['lost_in_transport']} / {rec['dropped']} / {rec['max_queue']} | 100 %, 0 uncounted |"
+            )
     for r in results:
         for n, s in r["nodes"].items():
             growth = "" if s["rss_growth_pct"] is None else f", RSS growth {s['rss_growth_pct']} %"

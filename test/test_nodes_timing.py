@@ -83,3 +83,18 @@ def test_stats_window_and_run_percentiles() -> None:
     s.roll()
     assert math.isnan(s.window()["p50"])
     assert s.run()["n"] == 100 and s.run()["max"] == pytest.approx(100e-6)
+
+
+def test_stats_memory_is_bounded_and_run_percentiles_cover_the_whole_run() -> None:
+    """A long run keeps at most `capacity` values, sampled uniformly over the run (not the last ones)."""
+    s = Stats(capacity=2000)
+    n = 200_000
+    for j in range(n):  # values rise linearly over the run: 0 .. 1
+        s.add(j / n)
+    r = s.run()
+    assert r["n"] == n and r["max"] == pytest.approx((n - 1) / n)
+    assert len(s._run) == 2000  # memory bound
+    # A uniform sample of a linear ramp has median ~0.5 and p99 ~0.99; keeping only the newest values
+    # (a ring buffer) would give a median near 0.995.
+    assert r["p50"] == pytest.approx(0.5, abs=0.05)
+    assert r["p99"] == pytest.approx(0.99, abs=0.01)

@@ -22,6 +22,7 @@ from __future__ import annotations
 import contextlib
 import queue
 import sqlite3
+import struct
 import threading
 import time
 from collections.abc import Mapping, Sequence
@@ -74,6 +75,9 @@ class RecorderStats:
         max_queue: Largest queue length seen by the writer thread.
         flushes: Number of flushes.
         max_flush_s: Longest flush [s].
+        lost: Samples missing in transport, per topic: gaps in the sample stamps (k dt) of the
+            stamped contract topics, i.e. messages that never reached the recorder (a reliable
+            keep-last history overwrites what a slow reader has not taken).
     """
 
     received: dict[str, int] = field(default_factory=dict)
@@ -82,6 +86,48 @@ class RecorderStats:
     max_queue: int = 0
     flushes: int = 0
     max_flush_s: float = 0.0
+    lost: dict[str, int] = field(default_factory=dict)
+
+
+#: Types whose CDR starts with a std_msgs/Header (stamp first), so gaps in k = stamp / dt can be counted.
+STAMPED_TYPES = frozenset({"sensor_msgs/msg/JointState"})
+_STAMP_LE = struct.Struct("<iI")
+_STAMP_BE = struct.Struct(">iI")
+
+
+class GapCounter:
+    """Counts samples missing from stamped streams whose stamps are k * period_ns (the contract topics).
+
+    Args:
+        period_ns: Sample period [ns] (> 0).
+    """
+
+    def __init__(self, period_ns: int) -> None:
+        """Start with no stream seen."""
+        if period_ns <= 0:
+            msg = f"period_ns = {period_ns!r} is out of range: expected > 0 ns"
+            raise ValueError(msg)
+        self.period_ns = period_ns
+        self.last_k: dict[str, int] = {}
+        self.lost: dict[str, int] = {}
+
+    @staticmethod
+    def stamp_ns(cdr: bytes) -> int:
+        """header.stamp [ns] of a serialised stamped message (CDR encapsulation header, then sec, nanosec)."""
+        unpack = _STAMP_LE if cdr[1] & 1 else _STAMP_BE
+        sec, nanosec = unpack.unpack_from(cdr, 4)
+        return int(sec) * 1_000_000_000 + int(nanosec)
+
+    def observe(self, topic: str, cdr: bytes) -> None:
+        """Account for one message; a jump of the sample index by more than one counts the gap as lost.
+
+        A stamp at or before the last one (a restarted drive, a replayed sample) restarts the stream.
+        """
+        k = (self.stamp_ns(cdr) + self.period_ns // 2) // self.period_ns
+        last = self.last_k.get(topic)
+        if last is not None and k > last + 1:
+            self.lost[topic] = self.lost.get(topic, 0) + (k - last - 1)
+        self.last_k[topic] = k
 
 
 class BagRecorder:
@@ -93,6 +139,8 @@ class BagRecorder:
         custom_data: custom_data of the bag (also written to the sidecar file at once).
         flush_period_s: Flush period [s] (> 0).
         queue_size: Queue bound [messages] (> 0).
+        sample_period_ns: Control period [ns]; when given, gaps in the sample stamps of the stamped
+            topics are counted in ``stats.lost`` (see :class:`GapCounter`).
 
     Raises:
         BagError: The output path exists, or the bag cannot be created.
@@ -105,6 +153,8 @@ class BagRecorder:
         custom_data: Mapping[str, str] | None = None,
         flush_period_s: float = DEFAULT_FLUSH_PERIOD_S,
         queue_size: int = DEFAULT_QUEUE_SIZE,
+        *,
+        sample_period_ns: int | None = None,
     ) -> None:
         """Create the bag and its sidecar; the writer thread starts with :meth:`start`."""
         if not flush_period_s > 0.0:
@@ -126,6 +176,9 @@ class BagRecorder:
         self._opened = threading.Event()
         self._open_error: str | None = None
         self.stats = RecorderStats()
+        self._gaps = GapCounter(sample_period_ns) if sample_period_ns else None
+        if self._gaps is not None:
+            self.stats.lost = self._gaps.lost
         self.error: str | None = None
         self.failed = threading.Event()
 
@@ -169,6 +222,8 @@ class BagRecorder:
         """
         rec = self.stats.received
         rec[topic] = rec.get(topic, 0) + 1
+        if self._gaps is not None and msgtype in STAMPED_TYPES and len(data) >= 12:
+            self._gaps.observe(topic, data)
         if self.failed.is_set():
             self.stats.dropped += 1
             return False
@@ -310,4 +365,5 @@ class BagRecorder:
             "recorder_received": str(sum(s.received.copy().values())),  # copy(): atomic under the GIL
             "recorder_written": str(sum(s.written.values())),
             "recorder_dropped": str(s.dropped),
+            "recorder_lost_in_transport": str(sum(s.lost.copy().values())),
         }

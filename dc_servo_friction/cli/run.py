@@ -50,15 +50,19 @@ CRITICAL_NODES = ("drive", "controller")
 
 
 def add_rt_priority(per_node: dict[str, dict[str, Any]], priority: int) -> None:
-    """Give the critical-path nodes SCHED_FIFO at ``priority`` (0: none); the others keep ordinary scheduling.
+    """SCHED_FIFO at ``priority`` for the critical path, ``priority - 1`` for the recorder (0: none).
 
     All five nodes together need about 1.9 of this machine's 2 cores at 1 kHz. Under SCHED_FIFO for all
-    of them the kernel's real-time throttling (95 % of each second) pauses the whole loop; with only the
-    drive and the controller real-time (about 1.05 cores) it never engages (README, "Performance").
+    of them the kernel's real-time throttling (95 % of each second) pauses the whole loop. The drive and
+    the controller (about 1.05 cores) and the recorder (about 0.35, and it must keep up or the reliable
+    keep-last history overwrites what it has not taken) stay below that; the model and the reference, which
+    catch up on their own, keep ordinary scheduling (README, "Performance").
     """
     if priority > 0:
         for n in CRITICAL_NODES:
             per_node.setdefault(n, {})["timing.rt_priority"] = priority
+        if "recorder" in per_node:
+            per_node["recorder"]["timing.rt_priority"] = max(1, priority - 1)
 
 
 def add_parser(parser: argparse.ArgumentParser) -> None:

@@ -19,6 +19,7 @@ those of :mod:`dc_servo_friction.core.engine`: the drive publishes sample k at t
 from __future__ import annotations
 
 import math
+import random
 from array import array
 from dataclasses import dataclass
 from enum import Enum
@@ -204,16 +205,22 @@ class Stats:
     """A timing quantity (e.g. jitter [s] or latency [s]) over a window and over the whole run.
 
     The window is what one diagnostics message reports; :meth:`roll` starts the next one. The
-    run total keeps up to ``capacity`` values (then every further value replaces a rolling slot,
-    so the run percentiles stay representative of the whole run at bounded memory).
+    run percentiles come from a uniform reservoir sample of at most ``capacity`` values (Vitter's
+    algorithm R, seeded, so runs are repeatable): every value of the run is equally likely to be
+    kept, and memory stays at ``8 * capacity`` bytes however long the run (0.5 MiB by default;
+    a soak of hours keeps the nodes' memory flat). The run maximum is exact.
     """
 
-    def __init__(self, capacity: int = 1_000_000) -> None:
+    def __init__(self, capacity: int = 65_536) -> None:
         """Create empty statistics holding at most ``capacity`` run values."""
+        if capacity < 1:
+            msg = f"capacity = {capacity!r} is out of range: expected >= 1 values"
+            raise ValueError(msg)
         self.capacity = capacity
         self._window = array("d")
         self._run = array("d")
         self._n = 0
+        self._rng = random.Random(0)
         self.run_max = -math.inf
 
     def add(self, value: float) -> None:
@@ -222,9 +229,12 @@ class Stats:
         if len(self._run) < self.capacity:
             self._run.append(value)
         else:
-            self._run[self._n % self.capacity] = value
+            j = self._rng.randrange(self._n + 1)
+            if j < self.capacity:
+                self._run[j] = value
         self._n += 1
-        self.run_max = max(self.run_max, value)
+        if value > self.run_max:
+            self.run_max = value
 
     @property
     def count(self) -> int:
