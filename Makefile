@@ -10,7 +10,7 @@ INSTALL_INPUTS := requirements.txt requirements-dev.txt setup.py setup.cfg packa
 # Extra pytest arguments, e.g. `make unit PYTEST_ARGS="-k packaging -x"`.
 PYTEST_ARGS ?=
 
-.PHONY: demo test lint types unit bench clean venv new-venv
+.PHONY: demo test lint types unit bench soak clean venv new-venv
 
 # Tools run as `python -m`, so that a moved or copied .venv (whose scripts' #! lines point elsewhere) works;
 # `python -P` keeps the working directory off sys.path, so the health check sees what the venv imports.
@@ -95,6 +95,10 @@ unit: venv
 
 bench: venv
 	$(PY) benchmarks/run_all.py
+
+# A 10-minute real-time run of all five nodes: memory, queues, recorder keeping up (writes SOAK.md).
+soak: venv
+	$(PY) benchmarks/soak.py
 
 clean:
 	rm -rf $(VENV) build install log out dc_servo_friction.egg-info .mypy_cache .ruff_cache .pytest_cache

@@ -64,3 +64,18 @@ def test_recorder_reports_lost_samples_in_stats_and_custom_data(tmp_path: Path) 
     data = read_bag(bag)
     assert data.custom_data["recorder_lost_in_transport"] == "4"
     assert data.custom_data["recorder_written"] == str(len(sent))
+
+
+def test_analyze_reports_the_recorders_losses(tmp_path: Path) -> None:
+    """`dc-servo analyze` turns the recorder's counters in custom_data into notes, so no loss is silent."""
+    from dc_servo_friction.analysis.report import analyze_bags
+
+    bag = tmp_path / "bag"
+    rec = BagRecorder(bag, "mcap", {}, flush_period_s=0.05, sample_period_ns=PERIOD_NS)
+    rec.start()
+    for k in (0, 1, 2, 6, 7):
+        for topic in ("/drive/state", "/reference"):
+            rec.offer(topic, JOINT_STATE, k * PERIOD_NS, joint_state_cdr(k * PERIOD_NS))
+    rec.close()
+    (report,), _ = analyze_bags([str(bag)])
+    assert any("6 samples lost in transport" in w for w in report.warnings), report.warnings

@@ -246,6 +246,14 @@ def analyze_run(run: RunData) -> BagReport:
     mode = run.custom_data.get("compensation_mode", "unknown")
     reference = run.custom_json("reference")
     rate = cfg.control.rate_hz if cfg is not None else (1.0 / run.period_s if run.period_s > 0 else math.nan)
+    warnings = list(run.warnings)
+    for key, what in (
+        ("recorder_lost_in_transport", "samples lost in transport before the recorder (gaps in the stamps)"),
+        ("recorder_dropped", "messages dropped from the recorder's full queue"),
+    ):
+        count = run.custom_data.get(key, "0")
+        if count not in ("", "0"):
+            warnings.append(f"{count} {what}")
     return BagReport(
         path=str(run.path),
         label=mode if mode != "unknown" else run.path.name,
@@ -257,7 +265,7 @@ def analyze_run(run: RunData) -> BagReport:
         loop=loop_statistics(run, rate),
         counts=dict(run.counts),
         truncated=run.truncated,
-        warnings=list(run.warnings),
+        warnings=warnings,
     )
 
 

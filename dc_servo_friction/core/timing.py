@@ -233,8 +233,7 @@ class Stats:
             if j < self.capacity:
                 self._run[j] = value
         self._n += 1
-        if value > self.run_max:
-            self.run_max = value
+        self.run_max = max(self.run_max, value)
 
     @property
     def count(self) -> int:
