@@ -28,6 +28,7 @@ from dc_servo_friction.rosenv import ros_env
 # Tiny matrix calls (margins, filters) run 15x slower on a loaded machine when OpenBLAS spreads them over
 # threads; one thread for every test and child process (set before numpy is imported by any test).
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 PACKAGE = "dc_servo_friction"
 REPO = Path(__file__).resolve().parent.parent
