@@ -58,10 +58,17 @@ def _timing_json(log: Path) -> dict[str, Any]:
     return {}
 
 
-def run_system(mode: str, duration_s: float, tmp: Path, recorder: bool, rt_priority: int = 0) -> dict[str, Any]:
+def run_system(  # noqa: PLR0917 - the benchmark's few knobs
+    mode: str, duration_s: float, tmp: Path, recorder: bool, rt_priority: int = 0, rate_hz: float = 1000.0
+) -> dict[str, Any]:
     """Run the five (or four) nodes for one reference of ``duration_s``; return the measurements."""
     names = (["recorder"] if recorder else []) + ["model", "controller", "reference", "drive"]
-    values = {"timing.mode": mode, "reference.duration": duration_s, "timing.wait_subscribers": 1 if recorder else 0}
+    values = {
+        "timing.mode": mode,
+        "reference.duration": duration_s,
+        "timing.wait_subscribers": 1 if recorder else 0,
+        "control.rate_hz": rate_hz,
+    }
     per_node: dict[str, dict[str, Any]] = {"drive": {"timing.drive_state_subscribers": 4 if recorder else 3}}
     if recorder:
         per_node["recorder"] = {"output": str(tmp / f"bag-{mode}"), "storage": "mcap"}
@@ -130,6 +137,7 @@ def run_system(mode: str, duration_s: float, tmp: Path, recorder: bool, rt_prior
     lat = d.get("command_latency_s", {})
     res: dict[str, Any] = {
         "mode": mode,
+        "rate_hz": rate_hz,
         "duration_s": duration_s,
         "wall_s": round(wall, 2),
         "drive_samples": d.get("samples"),
@@ -144,7 +152,8 @@ def run_system(mode: str, duration_s: float, tmp: Path, recorder: bool, rt_prior
             "drive_state_received": drive_state,
             "drive_state_received_pct": round(100.0 * drive_state / d["samples"], 2) if d.get("samples") else None,
             "written": int(rec.get("written_messages", 0)),
-            "lost_in_transport": int(rec.get("lost_in_transport", 0)),
+            "missing_samples": int(rec.get("missing_samples", 0)),
+            "drive_state_missing": int(rec.get("missing /drive/state", 0)),
             "dropped": int(rec.get("dropped_messages", 0)),
             "max_queue": int(rec.get("max_queue_length", 0)),
         }
@@ -175,14 +184,15 @@ def table(results: list[dict[str, Any]]) -> str:
         lat = rt["command_latency_ms"]
         frac = rt["in_time_fraction"]
         lines += [
-            f"| real time: run | {rt['duration_s']:g} s at 1 kHz, {len(rt['nodes'])} processes | |",
+            f"| real time: run | {rt['duration_s']:g} s at {rt.get('rate_hz', 1000.0):g} Hz, "
+            f"{len(rt['nodes'])} processes | |",
             f"| commands in time | {100 * frac:.2f} % | >= 99 % |" if frac is not None else "| in time | - | |",
             f"| deadline misses / safe-state ticks / skipped periods | {rt['deadline_misses']} / "
             f"{rt['safe_state_ticks']} / {rt['skipped_periods']} | |",
             f"| command latency p50 / p99 / max | {lat.get('p50')} / {lat.get('p99')} / {lat.get('max')} ms | < 1 ms |",
             f"| tick jitter p50 / p99 / max | {rt['jitter_ms'].get('p50')} / {rt['jitter_ms'].get('p99')} / "
             f"{rt['jitter_ms'].get('max')} ms | |",
-            f"| achieved rate | {rt['achieved_rate_hz']} Hz | 1000 Hz |",
+            f"| achieved rate | {rt['achieved_rate_hz']} Hz | {rt.get('rate_hz', 1000.0):g} Hz |",
             f"| drift (wall - sample time at the end) | {rt['drift_ms']} ms | < 1 period |",
         ]
     if ls:
@@ -193,7 +203,7 @@ def table(results: list[dict[str, Any]]) -> str:
             lines.append(
                 f"| {r['mode']} recorder: drive/state samples received / written / lost in transport (counted) / "
                 f"dropped (queue) / max queue | {rec['drive_state_received_pct']} % / {rec['written']} / "
-                f"{rec['lost_in_transport']} / {rec['dropped']} / {rec['max_queue']} | 100 %, 0 uncounted |"
+                f"{rec['missing_samples']} / {rec['dropped']} / {rec['max_queue']} | 100 %, 0 uncounted |"
             )
     for r in results:
         for n, s in r["nodes"].items():
@@ -215,6 +225,7 @@ def main() -> int:
     parser.add_argument("--skip-lockstep", action="store_true")
     parser.add_argument("--skip-realtime", action="store_true")
     parser.add_argument("--rt-priority", type=int, default=0, metavar="P", help="SCHED_FIFO priority (0: off)")
+    parser.add_argument("--rate-hz", type=float, default=1000.0, help="control.rate_hz (default 1000)")
     parser.add_argument("--json", metavar="FILE")
     args = parser.parse_args()
     if args.quick:
@@ -226,10 +237,12 @@ def main() -> int:
         load = os.getloadavg()
         if not args.skip_realtime:
             print(f"real time: {args.duration:g} s ...", file=sys.stderr)
-            results.append(run_system("realtime", args.duration, tmp, recorder, args.rt_priority))
+            results.append(run_system("realtime", args.duration, tmp, recorder, args.rt_priority, args.rate_hz))
         if not args.skip_lockstep:
             print(f"lock-step: {args.lockstep_duration:g} s of sample time ...", file=sys.stderr)
-            results.append(run_system("lockstep", args.lockstep_duration, tmp, recorder, args.rt_priority))
+            results.append(
+                run_system("lockstep", args.lockstep_duration, tmp, recorder, args.rt_priority, args.rate_hz)
+            )
     print(table(results))
     doc = {
         "command": " ".join(sys.argv),

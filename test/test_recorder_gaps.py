@@ -1,4 +1,4 @@
-"""The recorder counts samples lost in transport: gaps in the sample stamps k dt (no ROS needed).
+"""The recorder counts missing samples: gaps in the sample stamps k dt (no ROS needed).
 
 Messages are serialised independently by rosbags (Jazzy typestore), so the stamp parser is checked
 against a real CDR encoder, in both byte orders' encapsulation as written by rosbags (little endian).
@@ -51,7 +51,7 @@ def test_gaps_in_the_sample_index_are_counted_per_topic() -> None:
     assert g.lost == {"/drive/state": 5}
 
 
-def test_recorder_reports_lost_samples_in_stats_and_custom_data(tmp_path: Path) -> None:
+def test_recorder_reports_missing_samples_in_stats_and_custom_data(tmp_path: Path) -> None:
     bag = tmp_path / "bag"
     rec = BagRecorder(bag, "mcap", {}, flush_period_s=0.05, sample_period_ns=PERIOD_NS)
     rec.start()
@@ -62,7 +62,7 @@ def test_recorder_reports_lost_samples_in_stats_and_custom_data(tmp_path: Path) 
     assert rec.stats.lost == {"/drive/state": 4}
     assert rec.stats.dropped == 0
     data = read_bag(bag)
-    assert data.custom_data["recorder_lost_in_transport"] == "4"
+    assert data.custom_data["recorder_missing_samples"] == "4"
     assert data.custom_data["recorder_written"] == str(len(sent))
 
 
@@ -78,4 +78,4 @@ def test_analyze_reports_the_recorders_losses(tmp_path: Path) -> None:
             rec.offer(topic, JOINT_STATE, k * PERIOD_NS, joint_state_cdr(k * PERIOD_NS))
     rec.close()
     (report,), _ = analyze_bags([str(bag)])
-    assert any("6 samples lost in transport" in w for w in report.warnings), report.warnings
+    assert any("6 samples missing" in w for w in report.warnings), report.warnings

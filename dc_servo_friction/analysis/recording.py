@@ -75,9 +75,11 @@ class RecorderStats:
         max_queue: Largest queue length seen by the writer thread.
         flushes: Number of flushes.
         max_flush_s: Longest flush [s].
-        lost: Samples missing in transport, per topic: gaps in the sample stamps (k dt) of the
-            stamped contract topics, i.e. messages that never reached the recorder (a reliable
-            keep-last history overwrites what a slow reader has not taken).
+        lost: Samples missing per topic: gaps in the sample stamps (k dt) of the stamped contract
+            topics. A gap is a period the publisher skipped (a real-time drive descheduled for more
+            than a period; it counts those as ``skipped_periods``) or a message lost in transport (a
+            reliable keep-last history overwrites what a slow reader has not taken). Either way the
+            bag does not have it, and it is counted rather than silently absent.
     """
 
     received: dict[str, int] = field(default_factory=dict)
@@ -119,7 +121,7 @@ class GapCounter:
         return int(sec) * 1_000_000_000 + int(nanosec)
 
     def observe(self, topic: str, cdr: bytes) -> None:
-        """Account for one message; a jump of the sample index by more than one counts the gap as lost.
+        """Account for one message; a jump of the sample index by more than one counts the gap as missing.
 
         A stamp at or before the last one (a restarted drive, a replayed sample) restarts the stream.
         """
@@ -365,5 +367,5 @@ class BagRecorder:
             "recorder_received": str(sum(s.received.copy().values())),  # copy(): atomic under the GIL
             "recorder_written": str(sum(s.written.values())),
             "recorder_dropped": str(s.dropped),
-            "recorder_lost_in_transport": str(sum(s.lost.copy().values())),
+            "recorder_missing_samples": str(sum(s.lost.copy().values())),
         }

@@ -248,7 +248,11 @@ def analyze_run(run: RunData) -> BagReport:
     rate = cfg.control.rate_hz if cfg is not None else (1.0 / run.period_s if run.period_s > 0 else math.nan)
     warnings = list(run.warnings)
     for key, what in (
-        ("recorder_lost_in_transport", "samples lost in transport before the recorder (gaps in the stamps)"),
+        (
+            "recorder_missing_samples",
+            "samples missing from the recorded streams (gaps in the sample stamps: periods the publisher "
+            "skipped, or messages lost in transport)",
+        ),
         ("recorder_dropped", "messages dropped from the recorder's full queue"),
     ):
         count = run.custom_data.get(key, "0")

@@ -280,20 +280,20 @@ class RecorderNode(ServoNode):
             return 1, f"{self.rec.stats.dropped} messages dropped (queue full)"
         lost = sum(self.rec.stats.lost.copy().values())
         if lost:
-            return 1, f"{lost} samples lost in transport (gaps in the sample stamps)"
+            return 1, f"{lost} samples missing (gaps in the sample stamps: skipped periods or transport loss)"
         return 0, "recording"
 
     def extra_values(self) -> dict[str, str]:
         """Recorder counters for diagnostics and the shutdown report."""
         s = self.rec.stats
         per_topic = {f"received {topic}": str(n) for topic, n in sorted(s.received.copy().items())}
-        per_topic.update({f"lost {topic}": str(n) for topic, n in sorted(s.lost.copy().items())})
+        per_topic.update({f"missing {topic}": str(n) for topic, n in sorted(s.lost.copy().items())})
         return {
             **per_topic,
             "received_messages": str(sum(s.received.values())),
             "written_messages": str(sum(s.written.values())),
             "dropped_messages": str(s.dropped),
-            "lost_in_transport": str(sum(s.lost.copy().values())),
+            "missing_samples": str(sum(s.lost.copy().values())),
             "queue_length": str(self.rec.queue_length),
             "max_queue_length": str(s.max_queue),
             "flushes": str(s.flushes),
