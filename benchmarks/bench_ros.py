@@ -201,8 +201,8 @@ def table(results: list[dict[str, Any]]) -> str:
         rec = r.get("recorder")
         if rec:
             lines.append(
-                f"X "
-                f"dropped (queue) / max queue | {rec['drive_state_received_pct']} % / {rec['written']} / "
+                f"| {r['mode']} recorder: drive/state samples received / written / missing samples, all topics "
+                f"(counted) / dropped (queue) / max queue | {rec['drive_state_received_pct']} % / {rec['written']} / "
                 f"{rec['missing_samples']} / {rec['dropped']} / {rec['max_queue']} | 100 %, 0 uncounted |"
             )
     for r in results:
