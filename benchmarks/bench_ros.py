@@ -72,7 +72,8 @@ def run_system(  # noqa: PLR0917 - the benchmark's few knobs
     per_node: dict[str, dict[str, Any]] = {"drive": {"timing.drive_state_subscribers": 4 if recorder else 3}}
     if recorder:
         per_node["recorder"] = {"output": str(tmp / f"bag-{mode}"), "storage": "mcap"}
-    add_rt_priority(per_node, rt_priority)
+    if mode == "realtime":  # lock-step with priority would only outrun the recorder (README, "Performance")
+        add_rt_priority(per_node, rt_priority)
     params = tmp / f"params-{mode}.yaml"
     params.write_text(yaml.safe_dump(params_document(values, per_node), sort_keys=False))
     env = ros_env(domain_id=pick_domain_id(salt=hash(mode) % 50), force_localhost=True)

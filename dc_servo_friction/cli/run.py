@@ -86,7 +86,7 @@ def add_parser(parser: argparse.ArgumentParser) -> None:
         type=int,
         default=0,
         metavar="P",
-        help="SCHED_FIFO priority of the drive and controller (the others keep ordinary scheduling); 0: off",
+        help="real time only: SCHED_FIFO priority of the drive and controller (P-1: recorder); 0: off",
     )
     parser.add_argument("--verbose", action="store_true", help="echo every node's output, prefixed by its name")
     parser.add_argument("--quiet", action="store_true", help="no progress output")
@@ -282,7 +282,9 @@ def run(args: argparse.Namespace) -> int:
         per_node["recorder"] = {RECORDER_OUTPUT_PARAM: str(bag), RECORDER_STORAGE_PARAM: args.storage}
         # Every data topic waits for its recorder subscription before the loop starts: sample 0 is in the bag.
         values["timing.wait_subscribers"] = 1
-    add_rt_priority(per_node, args.rt_priority)
+    if args.timing == "realtime":
+        # Lock-step is deterministic: priority would only make the loop outrun the recorder.
+        add_rt_priority(per_node, args.rt_priority)
     if args.timing == "lockstep":
         for n in names:
             if n != "drive":
