@@ -86,7 +86,13 @@ def figures(python: str) -> str:
 
 def _bench_ros(python: str, extra: list[str], tag: str) -> dict[str, Any]:
     out = ROOT / "out" / f"bench-ros-{tag}.json"
-    run([python, "benchmarks/bench_ros.py", *extra, "--json", str(out)], 3600)
+    out.unlink(missing_ok=True)
+    cmd = [python, "benchmarks/bench_ros.py", *extra, "--json", str(out)]
+    print("[bench] $", " ".join(cmd), file=sys.stderr, flush=True)
+    # Exit 1 means a node exited non-zero: a result (its exit code is in the table), not a failed benchmark.
+    res = subprocess.run(cmd, cwd=ROOT, check=False, text=True, capture_output=True, timeout=3600)
+    if res.returncode not in (0, 1) or not out.exists():
+        raise subprocess.CalledProcessError(res.returncode, cmd, res.stdout, res.stderr)
     return dict(json.loads(out.read_text(encoding="utf-8")))
 
 
