@@ -33,6 +33,7 @@ from typing import Any
 import yaml
 
 from dc_servo_friction.cli.run import STOP_ORDER, add_rt_priority, node_command, params_document, recorder_available
+from dc_servo_friction.core.schema import ConfigError, parse_set
 from dc_servo_friction.rosenv import pick_domain_id, ros_env
 
 CLK_TCK = os.sysconf("SC_CLK_TCK")
@@ -59,11 +60,18 @@ def _timing_json(log: Path) -> dict[str, Any]:
 
 
 def run_system(  # noqa: PLR0917 - the benchmark's few knobs
-    mode: str, duration_s: float, tmp: Path, recorder: bool, rt_priority: int = 0, rate_hz: float = 1000.0
+    mode: str,
+    duration_s: float,
+    tmp: Path,
+    recorder: bool,
+    rt_priority: int = 0,
+    rate_hz: float = 1000.0,
+    overrides: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     """Run the five (or four) nodes for one reference of ``duration_s``; return the measurements."""
     names = (["recorder"] if recorder else []) + ["model", "controller", "reference", "drive"]
     values = {
+        **(overrides or {}),
         "timing.mode": mode,
         "reference.duration": duration_s,
         "timing.wait_subscribers": 1 if recorder else 0,
@@ -227,8 +235,20 @@ def main() -> int:
     parser.add_argument("--skip-realtime", action="store_true")
     parser.add_argument("--rt-priority", type=int, default=0, metavar="P", help="SCHED_FIFO priority (0: off)")
     parser.add_argument("--rate-hz", type=float, default=1000.0, help="control.rate_hz (default 1000)")
+    parser.add_argument(
+        "--set",
+        metavar="KEY=VALUE",
+        action="append",
+        default=[],
+        dest="sets",
+        help="override one parameter of every node, e.g. timing.busy_wait=0 (repeatable)",
+    )
     parser.add_argument("--json", metavar="FILE")
     args = parser.parse_args()
+    try:
+        overrides = parse_set(args.sets)
+    except ConfigError as exc:
+        parser.error(str(exc))
     if args.quick:
         args.duration, args.lockstep_duration = 10.0, 5.0
     recorder = not args.no_recorder and recorder_available()
@@ -238,16 +258,19 @@ def main() -> int:
         load = os.getloadavg()
         if not args.skip_realtime:
             print(f"real time: {args.duration:g} s ...", file=sys.stderr)
-            results.append(run_system("realtime", args.duration, tmp, recorder, args.rt_priority, args.rate_hz))
+            results.append(
+                run_system("realtime", args.duration, tmp, recorder, args.rt_priority, args.rate_hz, overrides)
+            )
         if not args.skip_lockstep:
             print(f"lock-step: {args.lockstep_duration:g} s of sample time ...", file=sys.stderr)
             results.append(
-                run_system("lockstep", args.lockstep_duration, tmp, recorder, args.rt_priority, args.rate_hz)
+                run_system("lockstep", args.lockstep_duration, tmp, recorder, args.rt_priority, args.rate_hz, overrides)
             )
     print(table(results))
     doc = {
         "command": " ".join(sys.argv),
         "rt_priority": args.rt_priority,
+        "overrides": overrides,
         "load_average_before": [round(x, 2) for x in load],
         "cpus": os.cpu_count(),
         "results": results,

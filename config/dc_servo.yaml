@@ -79,6 +79,7 @@
       multiple_publishers: safe_state
       peer_log_period: 2.0
       diagnostics_period: 1.0
+      stop_timeout: 4.0
       settle: 0.2
       exit_when_done: true
 drive:

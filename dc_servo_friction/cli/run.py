@@ -40,6 +40,11 @@ from dc_servo_friction.rosenv import ros_env
 NODES: tuple[str, ...] = ("recorder", "model", "controller", "reference", "drive")
 #: Stop order after the run: the loop first, the recorder last.
 STOP_ORDER: tuple[str, ...] = ("drive", "controller", "model", "reference", "recorder")
+#: After the run: SIGINT, then SIGTERM after this long [s] (the loop nodes; the recorder gets
+#: RECORDER_GRACE_S to close its bag). Above every node's timing.stop_timeout, so a node stuck in
+#: its teardown reports itself (stacks, exit 1) before it is escalated.
+STOP_GRACE_S = 5.0
+RECORDER_GRACE_S = 15.0
 #: Parameter names of the recorder node (see dc_servo_friction/nodes/recorder.py).
 RECORDER_OUTPUT_PARAM = "output"
 RECORDER_STORAGE_PARAM = "storage"
@@ -352,8 +357,8 @@ def run(args: argparse.Namespace) -> int:
             stop_children(children, grace_s=0.7, term_s=0.3)
         else:
             loop = [c for c in children if c.name != "recorder"]
-            stop_children(loop, grace_s=5.0)
-            stop_children([c for c in children if c.name == "recorder"], grace_s=15.0)
+            stop_children(loop, grace_s=STOP_GRACE_S)
+            stop_children([c for c in children if c.name == "recorder"], grace_s=RECORDER_GRACE_S)
         for c in children:
             c.finish()
     codes = {c.name: c.proc.returncode for c in children}

@@ -312,6 +312,17 @@ SCHEMA += (
     ParamSpec("timing.peer_log_period", 2.0, "s", "log what a node waits for this often", low=0.1, high=3600.0),
     ParamSpec("timing.diagnostics_period", 1.0, "s", "period of the diagnostics topic", low=0.1, high=3600.0),
     ParamSpec(
+        "timing.stop_timeout",
+        4.0,
+        "s",
+        "every node: longest shutdown after SIGINT/SIGTERM (the recorder: after its bag is closed); "
+        "past it the node prints the stacks of its threads and exits 1",
+        low=0.0,
+        high=3600.0,
+        low_open=True,
+        read_only=True,
+    ),
+    ParamSpec(
         "timing.settle",
         0.2,
         "s",

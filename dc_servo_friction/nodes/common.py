@@ -11,10 +11,22 @@ Design decisions (see also the README's topic contract):
   at 1 kHz). In lock-step the closed loop never has more than two samples in flight, so nothing is
   dropped; the depth is for readers that lag (the recorder): a reader may fall a whole second
   behind before a sample is lost.
+* The followers (model, reference) need only the newest drive sample: they subscribe to
+  ``drive/state`` with :func:`newest_qos` (reliable, keep-last 1). Whatever they did not take
+  is replaced by the next sample, so a follower that falls behind skips to the present
+  instead of working through a backlog.
 * Executor: ``rclpy.experimental.EventsExecutor`` (about half the cost per message of the
-  SingleThreadedExecutor), spun by our own loop with ``spin_once(timeout)`` because in this rclpy it
-  ignores SIGINT; SIGINT/SIGTERM set a flag (rclpy's own handler is disabled), the loop ends, the
-  node prints its timing statistics and the process exits 0.
+  SingleThreadedExecutor) for drive, controller and recorder, spun by our own loop with
+  ``spin_once(timeout)`` because in this rclpy it ignores SIGINT; SIGINT/SIGTERM set a flag
+  (rclpy's own handler is disabled), the loop ends, the node prints its timing statistics and the
+  process exits 0. Shutdown is bounded: from the stop request (the recorder: from the closed bag)
+  the node has ``timing.stop_timeout`` to finish; past it a watchdog (``faulthandler``, a C thread
+  that needs no GIL) prints the stacks of every thread and exits 1, so a teardown stuck in the
+  middleware is reported and cannot outlive its supervisor. Teardown order: executor shutdown,
+  node destruction, context shutdown. The EventsExecutor queues one C++ event per arriving message in an unbounded
+  queue: a process that cannot keep up grows without limit (the 1 kHz soak measured +84 % RSS
+  in a starved model). The followers therefore use the wait-set SingleThreadedExecutor
+  (``ServoNode.EXECUTOR = "waitset"``), whose only backlog is the bounded DDS history.
 * Parameters: every :class:`~dc_servo_friction.core.schema.ParamSpec` becomes a declared
   parameter with a ``ParameterDescriptor`` (description with unit and range, range, read_only). The
   values are validated by the core (``validate_value`` and ``Config.from_values``) before they
@@ -24,6 +36,7 @@ Design decisions (see also the README's topic contract):
 
 from __future__ import annotations
 
+import faulthandler
 import gc
 import json
 import math
@@ -73,6 +86,16 @@ def data_qos() -> QoSProfile:
     return QoSProfile(
         history=HistoryPolicy.KEEP_LAST,
         depth=QOS_DEPTH,
+        reliability=ReliabilityPolicy.RELIABLE,
+        durability=DurabilityPolicy.VOLATILE,
+    )
+
+
+def newest_qos() -> QoSProfile:
+    """QoS of a follower's ``drive/state`` subscription: reliable, volatile, keep-last 1 (the newest sample)."""
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST,
+        depth=1,
         reliability=ReliabilityPolicy.RELIABLE,
         durability=DurabilityPolicy.VOLATILE,
     )
@@ -163,24 +186,46 @@ def reference_at(traj: Trajectory, k: int) -> tuple[float, float]:
     return float(traj.position[n - 1]), 0.0
 
 
+def arm_stop_watchdog(timeout_s: float) -> None:
+    """Exit 1 after ``timeout_s`` unless the process has ended, printing every thread's stack first.
+
+    A C thread (``faulthandler``) does it: it works while Python code or the middleware is stuck,
+    with or without the GIL. Arming again restarts the countdown.
+    """
+    faulthandler.dump_traceback_later(timeout_s, repeat=False, file=sys.stderr, exit=True)
+
+
 class StopFlag:
-    """Set by SIGINT/SIGTERM; the node loops poll it."""
+    """Set by SIGINT/SIGTERM; the node loops poll it.
+
+    Attributes:
+        signum: The signal that requested the stop, or None.
+        watchdog_s: If set, the first stop request arms :func:`arm_stop_watchdog` with it.
+    """
 
     def __init__(self) -> None:
         """Create an unset flag."""
         self.signum: int | None = None
+        self.watchdog_s: float | None = None
 
     def __bool__(self) -> bool:
         """True once a stop was requested."""
         return self.signum is not None
 
     def set(self, signum: int, _frame: object = None) -> None:
-        """Signal handler: request the stop."""
+        """Signal handler: request the stop (and arm the watchdog on the first request)."""
+        if self.signum is None and self.watchdog_s is not None:
+            arm_stop_watchdog(self.watchdog_s)
         self.signum = signum
 
 
 class ServoNode(Node):
     """Base of the four nodes: schema parameters, Config, input checks and diagnostics."""
+
+    #: Executor of the process: "events" (EventsExecutor) or "waitset" (see the module docstring).
+    EXECUTOR = "events"
+    #: Whether ``timing.stop_timeout`` counts from the stop request (else from the loop's end).
+    WATCHDOG_FROM_STOP = True
 
     def __init__(self, name: str) -> None:
         """Declare every schema parameter (validated by the core) and the diagnostics publisher.
@@ -391,16 +436,25 @@ class ServoNode(Node):
         return 0
 
 
-def make_executor() -> Any:
-    """The EventsExecutor (see the module docstring), or the SingleThreadedExecutor if unavailable."""
-    try:
-        from rclpy.experimental import EventsExecutor
+def make_executor(kind: str = "events") -> Any:
+    """The executor of ``kind`` (see the module docstring).
 
-        return EventsExecutor()
-    except ImportError:  # pragma: no cover - older rclpy
-        from rclpy.executors import SingleThreadedExecutor
+    ``"events"``: the EventsExecutor, or the SingleThreadedExecutor if this rclpy has none.
+    ``"waitset"``: the SingleThreadedExecutor.
+    """
+    from rclpy.executors import SingleThreadedExecutor
 
-        return SingleThreadedExecutor()
+    if kind == "events":
+        try:
+            from rclpy.experimental import EventsExecutor
+
+            return EventsExecutor()
+        except ImportError:  # pragma: no cover - older rclpy
+            pass
+    elif kind != "waitset":
+        msg = f"unknown executor kind {kind!r} (expected 'events' or 'waitset')"
+        raise ValueError(msg)
+    return SingleThreadedExecutor()
 
 
 def apply_rt_priority(node: ServoNode) -> None:
@@ -429,10 +483,14 @@ def run_node(name: str, factory: Callable[[], ServoNode], argv: list[str] | None
     signal.signal(signal.SIGINT, stop.set)
     signal.signal(signal.SIGTERM, stop.set)
     node: ServoNode | None = None
+    executor: Any = None
     code = 0
     try:
         node = factory()
-        executor = make_executor()
+        stop_timeout = float(node.timing("stop_timeout"))
+        if node.WATCHDOG_FROM_STOP:
+            stop.watchdog_s = stop_timeout
+        executor = make_executor(node.EXECUTOR)
         executor.add_node(node)
         apply_rt_priority(node)
         # Move everything allocated so far (rclpy, numpy, scipy: ~10^5 objects) out of the
@@ -440,6 +498,8 @@ def run_node(name: str, factory: Callable[[], ServoNode], argv: list[str] | None
         gc.collect()
         gc.freeze()
         code = node.loop(executor, stop)
+        if not node.WATCHDOG_FROM_STOP:
+            arm_stop_watchdog(stop_timeout)
     except ConfigError as exc:
         print(f"{name}: error: {exc}", file=sys.stderr, flush=True)
         code = EXIT_CONFIG
@@ -451,6 +511,9 @@ def run_node(name: str, factory: Callable[[], ServoNode], argv: list[str] | None
                 node.print_report()
             except Exception as exc:
                 print(f"{name}: cannot print the timing report: {exc}", file=sys.stderr)
+            # The executor lets go of the node's entities before they are destroyed.
+            if executor is not None:
+                executor.shutdown(timeout_sec=1.0)
             node.destroy_node()
         rclpy.try_shutdown()
         # A repeated SIGINT/SIGTERM during interpreter teardown must not turn exit 0 into -2:

@@ -31,8 +31,8 @@ from dc_servo_friction.core.timing import NS_PER_S, Gate, StampGate, sample_of, 
 from dc_servo_friction.nodes.common import (
     ServoNode,
     StopFlag,
-    data_qos,
     joint_state,
+    newest_qos,
     reference_at,
     run_node,
     set_stamp,
@@ -44,10 +44,12 @@ from dc_servo_friction.nodes.common import (
 class ModelNode(ServoNode):
     """NoLoadLoop publishing model/state and model/command one or more samples ahead of the drive."""
 
+    EXECUTOR = "waitset"  # a follower: no unbounded event queue (nodes.common)
+
     def __init__(self) -> None:
         """Build the no-load loop from the parameters and create the topics."""
         super().__init__("model")
-        self.qos = data_qos()
+        self.qos = newest_qos()
         self.pub_state = self.data_publisher(JointState, "model/state")
         self.pub_cmd = self.data_publisher(JointState, "model/command")
         self.sub_state: Any = None

@@ -106,6 +106,8 @@ def _descriptor(kind: int, text: str, **extra: Any) -> ParameterDescriptor:
 class RecorderNode(ServoNode):
     """Raw subscriptions to every contract topic, handed to a BagRecorder."""
 
+    WATCHDOG_FROM_STOP = False  # closing a long bag may take a while; the watchdog starts after it
+
     def __init__(self) -> None:
         """Declare the parameters, create the bag and subscribe.
 

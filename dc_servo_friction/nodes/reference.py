@@ -27,8 +27,8 @@ from dc_servo_friction.core.timing import NS_PER_S, Gate, StampGate, sample_of, 
 from dc_servo_friction.nodes.common import (
     ServoNode,
     StopFlag,
-    data_qos,
     joint_state,
+    newest_qos,
     run_node,
     set_stamp,
     trajectory_of,
@@ -39,10 +39,12 @@ from dc_servo_friction.nodes.common import (
 class ReferenceNode(ServoNode):
     """Publishes the reference samples as the drive reaches them; exits 0 after the last one."""
 
+    EXECUTOR = "waitset"  # a follower: no unbounded event queue (nodes.common)
+
     def __init__(self) -> None:
         """Sample the reference and create the topics."""
         super().__init__("reference")
-        self.qos = data_qos()
+        self.qos = newest_qos()
         self.pub = self.data_publisher(JointState, "reference")
         self.sub_state: Any = None
         self._msg = joint_state()
