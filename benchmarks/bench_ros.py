@@ -128,11 +128,13 @@ def run_system(  # noqa: PLR0917 - the benchmark's few knobs
                     procs[n].wait()
     codes = {n: p.returncode for n, p in procs.items()}
     reports = {n: _timing_json(logs[n]) for n in names}
+    # The logs live in a temporary directory: keep the end of every failed node's log in the result.
+    failed_logs = {n: logs[n].read_text(errors="replace").splitlines()[-40:] for n in names if codes[n] != 0}
     nodes = {}
     for n in names:
         s = stats.get(n, {})
         growth = None
-        if rss_first.get(n) and n != "reference":  # the reference has exited: no end figure
+        if rss_first.get(n):  # the reference exits by itself: its last figure is from just before
             growth = round(100.0 * (s.get("VmRSS", 0) / rss_first[n] - 1.0), 1)
         nodes[n] = {
             "peak_rss_mib": round(s.get("VmHWM", float("nan")), 1),
@@ -154,6 +156,8 @@ def run_system(  # noqa: PLR0917 - the benchmark's few knobs
         "nodes": nodes,
         "exit_codes": codes,
     }
+    if failed_logs:
+        res["failed_logs"] = failed_logs
     rec = reports.get("recorder", {})
     if rec:
         drive_state = int(rec.get("received /drive/state", 0))

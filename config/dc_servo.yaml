@@ -70,6 +70,7 @@
       drive_state_subscribers: 1
       wait_subscribers: 0
       model_lead: 2
+      follower_max_lag: 100
       rt_priority: 0
       phase: 0.5
       model_timeout: 1.0

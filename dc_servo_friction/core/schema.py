@@ -248,6 +248,16 @@ SCHEMA += (
         read_only=True,
     ),
     ParamSpec(
+        "timing.follower_max_lag",
+        100,
+        "",
+        "realtime model and reference: samples they may fall behind the newest drive sample; older ones are "
+        "skipped unpublished and counted (skipped_samples), so an overloaded follower sheds load",
+        low=1,
+        high=1000000,
+        read_only=True,
+    ),
+    ParamSpec(
         "timing.rt_priority",
         0,
         "",

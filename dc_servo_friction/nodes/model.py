@@ -8,7 +8,10 @@ effort i_A0) and ``model/command`` (effort u_A0), all stamped with their own sam
 controller therefore finds model sample k before drive sample k arrives and never waits for it;
 samples 0..lead are published as soon as the node is ready, before the drive's sample 0. In real
 time the publishing happens ``timing.phase`` of a period after the drive's sample, off the
-critical path (drive -> controller -> drive).
+critical path (drive -> controller -> drive). It takes only the newest drive sample (keep-last 1,
+nodes.common). A model that cannot keep up in real time (an overloaded machine) publishes at most
+``timing.follower_max_lag`` samples behind the drive: older samples are computed but not published,
+counted as ``skipped_samples`` in diagnostics, and show as missing samples in the recorder.
 
 A model started late, or restarted, replays samples 0..k-1 unpublished (microseconds each) and
 then publishes from k on, so its samples are always those of a model that ran from sample 0. A
@@ -58,6 +61,7 @@ class ModelNode(ServoNode):
         self.lead = int(self.timing("model_lead"))
         realtime = self.timing("mode") == "realtime"
         self.defer_ns = int(self.timing("phase") * self.config.control.dt_s * NS_PER_S) if realtime else 0
+        self.max_lag = int(self.timing("follower_max_lag")) if realtime else None
         self.due: tuple[int, int] | None = None
         self.last_k = -1
         self._last_state_ns = time.monotonic_ns()
@@ -83,7 +87,17 @@ class ModelNode(ServoNode):
         self._advance(upto - 1)
 
     def _advance(self, target: int) -> None:
-        """Compute model samples up to ``target``; publish those >= ``self.publish_floor``."""
+        """Compute model samples up to ``target``; publish those >= ``self.publish_floor``.
+
+        In real time at most ``lead + follower_max_lag`` samples below ``target`` are published: an
+        overloaded model computes the older ones unpublished and counts them (``skipped_samples``).
+        """
+        if self.max_lag is not None:
+            floor = target - self.lead - self.max_lag
+            first = max(self.next, self.publish_floor)
+            if floor > first:
+                self.count("skipped_samples", floor - first)
+                self.publish_floor = floor
         publish_from = self.publish_floor
         loop, traj, dt = self.loop_model, self.traj, self.dt_s
         while self.next <= target:

@@ -2,8 +2,10 @@
 
 It publishes (position theta_ref, velocity omega_ref) for every sample k of the run, stamped t_k,
 aligned to the drive's stamps in both timing modes: when ``drive/state`` says sample k is due, every
-not yet published sample up to k is published (so samples the drive skipped in real time are
-still published). Using the drive's stamps as the only time base avoids a second clock that could
+not yet published sample up to k is published, so samples the drive skipped in real time are
+still published. The exception is a reference node that itself falls more than
+``timing.follower_max_lag`` samples behind in real time: it skips the oldest and counts them as
+``skipped_samples``. Using the drive's stamps as the only time base avoids a second clock that could
 drift against the drive's. The samples are core.reference.sample of the configuration, the very
 values the controller and the offline engine use.
 
@@ -52,6 +54,7 @@ class ReferenceNode(ServoNode):
         self._last_state_ns = time.monotonic_ns()
         realtime = self.timing("mode") == "realtime"
         self.defer_ns = int(self.timing("phase") * self.config.control.dt_s * NS_PER_S) if realtime else 0
+        self.max_lag = int(self.timing("follower_max_lag")) if realtime else None
         self.due: tuple[int, int] | None = None
         self._build(self.config)
 
@@ -91,6 +94,9 @@ class ReferenceNode(ServoNode):
     def _publish_upto(self, k: int) -> None:
         pos, vel, m = self.traj.position, self.traj.velocity, self._msg
         end = min(k, self.n - 1)
+        if self.max_lag is not None and end - self.max_lag > self.next:  # overloaded: shed the oldest
+            self.count("skipped_samples", end - self.max_lag - self.next)
+            self.next = end - self.max_lag
         while self.next <= end:
             j = self.next
             set_stamp(m, stamp_ns(j, self.dt_s))
