@@ -74,7 +74,7 @@
       rt_priority: 0
       phase: 0.5
       model_timeout: 1.0
-      busy_wait: 0.0002
+      busy_wait: 5.0e-05
       stamp_tolerance: 1.0
       clock_divider: 10
       multiple_publishers: safe_state
@@ -88,7 +88,7 @@ drive:
     timing:
       drive_state_subscribers: 1
       command_timeout: 0.05
-      busy_wait: 0.0002
+      busy_wait: 5.0e-05
       clock_divider: 10
       multiple_publishers: safe_state
       settle: 0.2

@@ -79,3 +79,24 @@ def test_analyze_reports_the_recorders_losses(tmp_path: Path) -> None:
     rec.close()
     (report,), _ = analyze_bags([str(bag)])
     assert any("6 samples missing" in w for w in report.warnings), report.warnings
+
+
+def test_a_full_queue_drops_and_counts_and_close_writes_everything_queued(tmp_path: Path) -> None:
+    """The hand-off queue is bounded: a message beyond queue_size is dropped and counted, never blocks."""
+    bag = tmp_path / "bag"
+    rec = BagRecorder(bag, "mcap", {}, flush_period_s=0.05, queue_size=5, sample_period_ns=PERIOD_NS)
+    # Before start() nothing drains the queue: the sixth and seventh offers find it full.
+    results = [rec.offer("/drive/state", JOINT_STATE, k * PERIOD_NS, joint_state_cdr(k * PERIOD_NS)) for k in range(7)]
+    assert results == [True] * 5 + [False] * 2
+    assert rec.queue_length == 5
+    rec.start()
+    rec.set_custom_data("note", "after the queue filled")
+    rec.close()
+    assert rec.stats.dropped == 2
+    assert rec.stats.written == {"/drive/state": 5}
+    assert rec.queue_length == 0
+    data = read_bag(bag)
+    assert data.custom_data["recorder_dropped"] == "2"
+    assert data.custom_data["note"] == "after the queue filled"
+    assert not rec.offer("/drive/state", JOINT_STATE, 0, joint_state_cdr(0))  # closed: dropped, counted
+    assert rec.stats.dropped == 3

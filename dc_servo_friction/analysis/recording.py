@@ -12,6 +12,11 @@ the bag then has no ``metadata.yaml`` and no MCAP summary, and
 --allow-truncated``) reads everything before the cut (the ``mcap`` package's non-seeking reader reads
 it as well, until it reaches the cut).
 
+Hand-off: the callbacks append to a deque (atomic under the GIL, no lock, no wake-up) and the
+writer thread drains it every :data:`WRITER_POLL_S`. A queue.Queue woke the writer once per
+message (thousands of thread switches and GIL hand-offs a second at 1 kHz on seven topics); a
+drain every 10 ms costs 100 wake-ups a second and adds at most 10 ms to the SIGKILL loss bound.
+
 Errors: a write error (disk full, I/O error) stops the writer thread; :attr:`BagRecorder.error`
 holds a one-line message; :meth:`BagRecorder.close` then still tries to finish the bag, and what
 was flushed before the error stays readable as a truncated bag.
@@ -20,11 +25,11 @@ was flushed before the error stays readable as a truncated bag.
 from __future__ import annotations
 
 import contextlib
-import queue
 import sqlite3
 import struct
 import threading
 import time
+from collections import deque
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -47,6 +52,8 @@ if TYPE_CHECKING:
 DEFAULT_QUEUE_SIZE = 200_000
 #: Default period of the writer's flush (the SIGKILL loss bound) [s].
 DEFAULT_FLUSH_PERIOD_S = 0.1
+#: Period of the writer thread's drain of the hand-off queue [s] (at most the flush period).
+WRITER_POLL_S = 0.01
 
 
 @dataclass
@@ -170,7 +177,11 @@ class BagRecorder:
         self._custom = dict(custom_data or {})
         self._storage = storage
         check_output_path(self.path)
-        self._queue: queue.Queue[_Message | _Custom | None] = queue.Queue(maxsize=queue_size)
+        self._queue_size = queue_size
+        # Messages, custom data and the end marker (None); only messages count against queue_size.
+        self._items: deque[_Message | _Custom | None] = deque()
+        self._wake = threading.Event()  # close() and custom data: do not wait for the next poll
+        self._poll_s = min(WRITER_POLL_S, flush_period_s)
         self._connections: dict[tuple[str, str], Connection] = {}
         self._writer: Writer | None = None
         self._thread = threading.Thread(target=self._run, name="bag-writer", daemon=True)
@@ -226,25 +237,21 @@ class BagRecorder:
         rec[topic] = rec.get(topic, 0) + 1
         if self._gaps is not None and msgtype in STAMPED_TYPES and len(data) >= 12:
             self._gaps.observe(topic, data)
-        if self.failed.is_set():
+        if self.failed.is_set() or self._closed or len(self._items) >= self._queue_size:
             self.stats.dropped += 1
             return False
-        try:
-            self._queue.put_nowait(_Message(topic, msgtype, log_ns, data, qos))
-        except queue.Full:
-            self.stats.dropped += 1
-            return False
+        self._items.append(_Message(topic, msgtype, log_ns, data, qos))
         return True
 
     def set_custom_data(self, key: str, value: str) -> None:
         """Set a custom_data entry (applied by the writer thread, also to the sidecar)."""
-        with contextlib.suppress(queue.Full):
-            self._queue.put(_Custom(key, value), timeout=1.0)
+        self._items.append(_Custom(key, value))
+        self._wake.set()
 
     @property
     def queue_length(self) -> int:
         """Messages waiting for the writer thread."""
-        return self._queue.qsize()
+        return len(self._items)
 
     # ---- writer thread -------------------------------------------------------------------------
     def _fail(self, what: str, exc: BaseException) -> None:
@@ -275,31 +282,33 @@ class BagRecorder:
 
     def _write_loop(self, writer: Writer) -> None:
         written = self.stats.written
+        items = self._items
         next_flush = time.monotonic() + self.flush_period_s
         dirty = False
+        done = False
         try:
-            while True:
-                timeout = max(0.0, next_flush - time.monotonic())
-                try:
-                    item = self._queue.get(timeout=timeout)
-                except queue.Empty:
-                    item = _Custom("", "")  # flush tick
-                if item is None:
-                    break
-                if isinstance(item, _Message):
-                    key = (item.topic, item.msgtype)
-                    conn = self._connections.get(key)
-                    if conn is None:
-                        conn = add_contract_connection(writer, item.topic, item.msgtype, item.qos)
-                        self._connections[key] = conn
-                    writer.write(conn, item.log_ns, item.data)
-                    written[item.topic] = written.get(item.topic, 0) + 1
-                    dirty = True
-                    self.stats.max_queue = max(self.stats.max_queue, self._queue.qsize())
-                elif item.key:
-                    self._custom[item.key] = item.value
-                    writer.set_custom_data(item.key, item.value)
-                    write_sidecar(self.path, self._custom)
+            while not done:
+                self._wake.wait(self._poll_s)
+                self._wake.clear()  # an append after this is drained below or at the next poll
+                self.stats.max_queue = max(self.stats.max_queue, len(items))
+                while items:
+                    item = items.popleft()
+                    if item is None:
+                        done = True
+                        break
+                    if isinstance(item, _Message):
+                        key = (item.topic, item.msgtype)
+                        conn = self._connections.get(key)
+                        if conn is None:
+                            conn = add_contract_connection(writer, item.topic, item.msgtype, item.qos)
+                            self._connections[key] = conn
+                        writer.write(conn, item.log_ns, item.data)
+                        written[item.topic] = written.get(item.topic, 0) + 1
+                        dirty = True
+                    else:
+                        self._custom[item.key] = item.value
+                        writer.set_custom_data(item.key, item.value)
+                        write_sidecar(self.path, self._custom)
                 if time.monotonic() >= next_flush:
                     if dirty:
                         self._flush()
@@ -327,18 +336,13 @@ class BagRecorder:
             return
         self._closed = True
         if self._thread.is_alive():
-            deadline = time.monotonic() + timeout_s
-            while True:
-                try:
-                    self._queue.put(None, timeout=0.1)
-                    break
-                except queue.Full:
-                    if self.failed.is_set() or time.monotonic() > deadline:
-                        self._drain()
-            self._thread.join(max(0.0, deadline - time.monotonic()))
+            self._items.append(None)  # after every message offered so far
+            self._wake.set()
+            self._thread.join(timeout_s)
             if self._thread.is_alive():
                 self._fail("close", TimeoutError(f"writer thread still busy after {timeout_s:g} s"))
                 raise BagError(self.error)
+        self._drain()  # left over by a writer that stopped on an error
         if self.error is not None:
             raise BagError(self.error)
 
@@ -356,9 +360,8 @@ class BagRecorder:
                 writer.abort()
 
     def _drain(self) -> None:
-        with contextlib.suppress(queue.Empty):
-            while True:
-                self._queue.get_nowait()
+        while self._items:
+            if isinstance(self._items.popleft(), _Message):
                 self.stats.dropped += 1
 
     def _final_custom(self) -> dict[str, str]:

@@ -287,7 +287,7 @@ SCHEMA += (
     ),
     ParamSpec(
         "timing.busy_wait",
-        2.0e-4,
+        5.0e-5,
         "s",
         "realtime drive: spin without sleeping for this long before each deadline",
         low=0.0,

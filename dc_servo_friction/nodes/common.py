@@ -61,6 +61,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
+from rclpy.task import Future
 from sensor_msgs.msg import JointState
 
 from dc_servo_friction.contract import JOINT_NAME
@@ -434,6 +435,15 @@ class ServoNode(Node):
             executor.spin_once(timeout_sec=0.1)
             self.maybe_publish_diagnostics()
         return 0
+
+
+def spin_batch(executor: Any, timeout_s: float) -> None:
+    """Run every callback that becomes ready within ``timeout_s`` [s], then return.
+
+    With the EventsExecutor the whole batch runs in C++ (one call instead of one ``spin_once``
+    round trip through Python per message). A stop signal is seen within ``timeout_s``.
+    """
+    executor.spin_until_future_complete(Future(), timeout_sec=timeout_s)
 
 
 def make_executor(kind: str = "events") -> Any:

@@ -46,6 +46,7 @@ from dc_servo_friction.nodes.common import (
     reference_at,
     run_node,
     set_stamp,
+    spin_batch,
     stamp_of,
     trajectory_of,
     wait_log,
@@ -209,7 +210,7 @@ class ControllerNode(ServoNode):
             return 0
         self.sub_state = self.create_subscription(JointState, "drive/state", self._on_state, self.qos)
         while not stop:
-            executor.spin_once(timeout_sec=0.05)
+            spin_batch(executor, 0.01)  # the callbacks of 10 ms in one call; the checks below every 10 ms
             now = time.monotonic_ns()
             if self.pending and now - self.pending[0][5] > self._model_timeout_ns:
                 self._drain_pending(now)

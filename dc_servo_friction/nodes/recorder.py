@@ -59,7 +59,7 @@ from dc_servo_friction.analysis.bagio import STORAGES, BagError, custom_data_for
 from dc_servo_friction.analysis.recording import DEFAULT_FLUSH_PERIOD_S, DEFAULT_QUEUE_SIZE, BagRecorder
 from dc_servo_friction.contract import TOPICS
 from dc_servo_friction.core.schema import ConfigError
-from dc_servo_friction.nodes.common import ServoNode, StopFlag, data_qos, plain, run_node
+from dc_servo_friction.nodes.common import ServoNode, StopFlag, data_qos, plain, run_node, spin_batch
 
 #: Depth of the subscriptions of diagnostics and clock (their publishers use less; a deep reader costs nothing).
 _SMALL_DEPTH = 1000
@@ -307,7 +307,7 @@ class RecorderNode(ServoNode):
         code = 0
         try:
             while not stop:
-                executor.spin_once(timeout_sec=0.05)
+                spin_batch(executor, 0.05)  # every message of 50 ms in one call
                 if self.rec.failed.is_set():
                     code = 1
                     break
