@@ -170,6 +170,10 @@ def run_system(  # noqa: PLR0917 - the benchmark's few knobs
             "dropped": int(rec.get("dropped_messages", 0)),
             "max_queue": int(rec.get("max_queue_length", 0)),
         }
+    # Samples the followers shed (published never; the recorder counts them as missing).
+    res["follower_skipped_samples"] = {
+        n: int(reports.get(n, {}).get("counters", {}).get("skipped_samples", 0)) for n in ("model", "reference")
+    }
     if mode == "realtime":
         res.update(
             in_time_fraction=round(c.get("ticks_in_time", 0) / ticks, 5) if ticks else None,
@@ -217,6 +221,12 @@ def table(results: list[dict[str, Any]]) -> str:
                 f"| {r['mode']} recorder: drive/state samples received / written / missing samples, all topics "
                 f"(counted) / dropped (queue) / max queue | {rec['drive_state_received_pct']} % / {rec['written']} / "
                 f"{rec['missing_samples']} / {rec['dropped']} / {rec['max_queue']} | 100 %, 0 uncounted |"
+            )
+        shed = r.get("follower_skipped_samples")
+        if shed and any(shed.values()):
+            lines.append(
+                f"| {r['mode']} samples shed by the overloaded followers (never published, counted) | "
+                f"model {shed.get('model', 0)}, reference {shed.get('reference', 0)} | 0 |"
             )
     for r in results:
         for n, s in r["nodes"].items():

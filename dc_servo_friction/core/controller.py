@@ -30,7 +30,9 @@ Compensation modes (``compensation.mode``):
 * ``integral``: PI baseline, Kp (1 + omega_i / s) before the filter, with conditional integration
   (no integration while the output saturates in the error's direction: no windup).
 * ``lugre_feedforward``: model-based baseline of the paper's introduction: a LuGre model driven by
-  the measured velocity predicts F; u_comp = R_A F / K_phi.
+  the measured velocity predicts F; u_comp = R_A F / K_phi. Its belief is ``config.friction``
+  (scaled by ``compensation.lugre_factor``): with ``friction.enabled = false`` it believes there is
+  no friction and u_comp = 0.
 
 Eq. 9 is :func:`armature_voltage`; every mode and the no-load model use that one function.
 """
@@ -114,6 +116,7 @@ class PositionController:
         lf = config.compensation.lugre_factor
         fr = config.friction
         self._lugre = LuGreObserver(replace(fr, Fc=fr.Fc * lf, Fs=fr.Fs * lf, alpha2=fr.alpha2 * lf), self.dt_s)
+        self._lugre_on = fr.enabled
         self._wi = config.control.integral_wi
         self.reset()
 
@@ -182,7 +185,7 @@ class PositionController:
                 qi, dqi, _ = self._q_current.update(current - model_current)
                 qw, _, _ = self._q_omega.update(omega - model_omega)
                 u_comp = self.comp_gain * armature_voltage(d, qi, dqi, qw)
-        elif mode == "lugre_feedforward":
+        elif mode == "lugre_feedforward" and self._lugre_on:
             f_hat = self._lugre.update(omega)
             u_comp = self.drive.R_A * f_hat / self.drive.K_phi
         self._u_comp = u_comp

@@ -99,6 +99,8 @@ class QFilter:
         self._b = [float(v) for v in bd[:, 0]]
         self._c = [[float(v) for v in row] for row in cd]
         self._d = [float(v) for v in dd[:, 0]]
+        # The same coefficients flat, for update(): one tuple unpack instead of 25 subscripts.
+        self._k = (*self._c[0], *self._c[1], *self._c[2], *self._d, *self._a[0], *self._a[1], *self._b)
         self.x0 = 0.0
         self.x1 = 0.0
 
@@ -112,11 +114,8 @@ class QFilter:
 
     def update(self, x: float) -> tuple[float, float, float]:
         """Filter one sample; return (Q x, s Q x, s^2 Q x) in the input's units per s^0, s^1, s^2."""
-        c, d, a, b = self._c, self._d, self._a, self._b
+        c00, c01, c10, c11, c20, c21, d0, d1, d2, a00, a01, a10, a11, b0, b1 = self._k
         x0, x1 = self.x0, self.x1
-        y0 = c[0][0] * x0 + c[0][1] * x1 + d[0] * x
-        y1 = c[1][0] * x0 + c[1][1] * x1 + d[1] * x
-        y2 = c[2][0] * x0 + c[2][1] * x1 + d[2] * x
-        self.x0 = a[0][0] * x0 + a[0][1] * x1 + b[0] * x
-        self.x1 = a[1][0] * x0 + a[1][1] * x1 + b[1] * x
-        return y0, y1, y2
+        self.x0 = a00 * x0 + a01 * x1 + b0 * x
+        self.x1 = a10 * x0 + a11 * x1 + b1 * x
+        return c00 * x0 + c01 * x1 + d0 * x, c10 * x0 + c11 * x1 + d1 * x, c20 * x0 + c21 * x1 + d2 * x

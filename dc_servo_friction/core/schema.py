@@ -90,7 +90,12 @@ SCHEMA: tuple[ParamSpec, ...] = (
         read_only=True,
     ),
     # --- friction (eqs. 1-3): LuGre model of the real drive
-    ParamSpec("friction.enabled", True, "", "LuGre friction on the real drive (false: drive == no-load model)"),
+    ParamSpec(
+        "friction.enabled",
+        True,
+        "",
+        "LuGre friction on the real drive (false: drive == no-load model; lugre_feedforward then believes none)",
+    ),
     ParamSpec("friction.sigma0", 1.0e3, "N*m/rad", "bristle stiffness sigma0 (eqs. 1-2)", low=0.0, low_open=True),
     ParamSpec("friction.sigma1", _SIGMA1_DEFAULT, "N*m*s/rad", "bristle damping sigma1 (eq. 2)", low=0.0),
     ParamSpec("friction.alpha2", 5.0e-4, "N*m*s/rad", "viscous friction alpha2 (eq. 2)", low=0.0),

@@ -321,6 +321,20 @@ def test_lugre_feedforward_cancels_the_predicted_friction_in_volts(factor: float
         assert_allclose(out.u_comp, d.R_A * obs.update(float(w)) / d.K_phi, rtol=1e-12, atol=1e-15)
 
 
+def test_lugre_feedforward_believes_no_friction_when_friction_is_disabled() -> None:
+    """friction.enabled = false: the plant has none, and the baseline built from the same config believes none."""
+    on = PositionController(Config.from_values({"compensation.mode": "lugre_feedforward"}), 10.0)
+    off_cfg = Config.from_values({"compensation.mode": "lugre_feedforward", "friction.enabled": False})
+    off = PositionController(off_cfg, 10.0)
+    plain = PositionController(Config.from_values({"compensation.mode": "none", "friction.enabled": False}), 10.0)
+    for w in 0.05 * np.sin(np.linspace(0.0, 20.0, 200)):
+        row = (1.0e-3, 0.0, float(w), 0.1)
+        assert on.step(*row).u_comp != 0.0 or w == 0.0
+        got, want = off.step(*row), plain.step(*row)
+        assert got.u_comp == 0.0
+        assert got.voltage == want.voltage
+
+
 @pytest.mark.parametrize("mode", MODES)
 def test_reset_forgets_every_state(mode: str) -> None:
     cfg = Config.from_values({"compensation.mode": mode})
