@@ -1,7 +1,8 @@
 """`make bench`: write BENCHMARKS.md (and the figures it references) from scratch.
 
 Sections: offline tables (benchmarks/bench_offline.py), the paper's figures made by our own tools
-(`dc-servo simulate --out` + `dc-servo analyze --plot`), the ROS system (benchmarks/bench_ros.py).
+(`dc-servo simulate --out` + `dc-servo analyze --plot`), the ROS system (benchmarks/bench_ros.py) and
+its shutdown under load (benchmarks/bench_stop.py).
 Each table is headed by the command that made it, the machine and the date. Takes several minutes.
 """
 
@@ -170,6 +171,25 @@ def ros_section(python: str, duration: float, repeats: int, rt_priority: int) ->
     return "\n".join(lines + details)
 
 
+def stop_section(python: str, rounds: int, rt_priority: int) -> str:
+    """Section 5: shutdown under load (benchmarks/bench_stop.py): SIGINT to all five nodes at once."""
+    out = ROOT / "out" / "bench-stop.json"
+    cmd = ["benchmarks/bench_stop.py", "--rounds", str(rounds), "--rt-priority", str(rt_priority)]
+    print(f"[bench] $ {' '.join(cmd)}", file=sys.stderr)
+    proc = subprocess.run([python, *cmd, "--json", str(out)], cwd=ROOT, capture_output=True, text=True, check=False)
+    if not out.exists():
+        return f"## 5. Shutdown under load\n\n`python {' '.join(cmd)}` failed:\n\n```\n{proc.stderr[-2000:]}\n```\n"
+    doc = json.loads(out.read_text())
+    verdict = "every node exited 0" if doc["not_zero_or_hung"] == 0 else f"**{doc['not_zero_or_hung']} not 0 or hung**"
+    return (
+        "## 5. Shutdown under load\n\n"
+        f"`python {' '.join(cmd)}`: {rounds} rounds of the five nodes in real time at 1 kHz (SCHED_FIFO "
+        f"{rt_priority}) with a busy loop on the other core, then SIGINT to all five at once.\n\n"
+        "| node exits | SIGINT to exit, median / max [s] | result |\n|---|---|---|\n"
+        f"| {doc['node_exits']} | {doc['exit_s_median']} / {doc['exit_s_max']} | {verdict} |\n"
+    )
+
+
 def _table(results: list[dict[str, Any]]) -> str:
     sys.path.insert(0, str(ROOT / "benchmarks"))
     from bench_ros import table
@@ -184,6 +204,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--repeats", type=int, default=3, help="real-time runs per setting (default 3, median)")
     parser.add_argument("--rt-priority", type=int, default=20, help="SCHED_FIFO priority of the first setting")
     parser.add_argument("--skip-ros", action="store_true", help="offline sections only")
+    parser.add_argument("--stop-rounds", type=int, default=10, help="rounds of the shutdown benchmark (default 10)")
     args = parser.parse_args(argv)
     python = sys.executable
     started = time.perf_counter()
@@ -211,6 +232,7 @@ def main(argv: list[str] | None = None) -> int:
     parts.append(figures(python))
     if not args.skip_ros:
         parts.append(ros_section(python, args.ros_duration, args.repeats, args.rt_priority))
+        parts.append(stop_section(python, args.stop_rounds, args.rt_priority))
     parts.append(f"\n_Total time of `make bench`: {time.perf_counter() - started:.0f} s._\n")
     (ROOT / "BENCHMARKS.md").write_text("\n".join(parts), encoding="utf-8")
     print(f"[bench] wrote {ROOT / 'BENCHMARKS.md'}", file=sys.stderr)
