@@ -32,6 +32,7 @@ from typing import Any
 
 import yaml
 
+from dc_servo_friction.cli.common import add_set_option
 from dc_servo_friction.cli.run import STOP_ORDER, add_rt_priority, node_command, params_document, recorder_available
 from dc_servo_friction.core.schema import ConfigError, parse_set
 from dc_servo_friction.rosenv import pick_domain_id, ros_env
@@ -249,14 +250,7 @@ def main() -> int:
     parser.add_argument("--skip-realtime", action="store_true")
     parser.add_argument("--rt-priority", type=int, default=0, metavar="P", help="SCHED_FIFO priority (0: off)")
     parser.add_argument("--rate-hz", type=float, default=1000.0, help="control.rate_hz (default 1000)")
-    parser.add_argument(
-        "--set",
-        metavar="KEY=VALUE",
-        action="append",
-        default=[],
-        dest="sets",
-        help="override one parameter of every node, e.g. timing.busy_wait=0 (repeatable)",
-    )
+    add_set_option(parser, "timing.busy_wait=0 (every node)")
     parser.add_argument("--json", metavar="FILE")
     args = parser.parse_args()
     try:

@@ -22,17 +22,22 @@ class CliError(Exception):
         self.code = code
 
 
-def add_config_options(parser: argparse.ArgumentParser) -> None:
-    """Add --config, --set, --reference, --compensation and --duration."""
-    parser.add_argument("--config", metavar="FILE", help="YAML parameter file (ROS params-file or nested form)")
+def add_set_option(parser: argparse.ArgumentParser, example: str = "drive.R_A=2.5") -> None:
+    """Add --set KEY=VALUE (repeatable; collected in ``args.sets``, parsed by schema.parse_set)."""
     parser.add_argument(
         "--set",
         metavar="KEY=VALUE",
         action="append",
         default=[],
         dest="sets",
-        help="override one parameter by its dotted key, e.g. drive.R_A=2.5 (repeatable)",
+        help=f"override one parameter by its dotted key, e.g. {example} (repeatable)",
     )
+
+
+def add_config_options(parser: argparse.ArgumentParser) -> None:
+    """Add --config, --set, --reference, --compensation and --duration."""
+    parser.add_argument("--config", metavar="FILE", help="YAML parameter file (ROS params-file or nested form)")
+    add_set_option(parser)
     parser.add_argument("--reference", metavar="NAME", help="reference.name: paper, sine, trapezoid, steps")
     parser.add_argument(
         "--compensation",

@@ -29,7 +29,7 @@ from typing import NamedTuple
 import numpy as np
 from scipy.linalg import expm
 
-from dc_servo_friction.core.lugre import bristle_step, stribeck
+from dc_servo_friction.core.lugre import bristle_step, stribeck_coefficients, stribeck_g
 from dc_servo_friction.core.params import DriveParams, FrictionParams
 
 
@@ -97,6 +97,7 @@ class DcDrive:
         self.dt_s = dt_s
         self.substeps = n
         self.h = dt_s / n
+        self._stribeck = stribeck_coefficients(friction) if friction.enabled else (0.0, 0.0, 0.0)
         damping = friction.alpha2 + friction.sigma1 if friction.enabled else 0.0
         r0, r1, r2 = discretize_linear(drive, damping, self.h)
         # theta does not feed back, so column 0 of Phi is (1, 0, 0) and is not stored.
@@ -152,8 +153,9 @@ class DcDrive:
         fp = self.friction
         if fp.enabled:
             sigma0, sigma1, alpha2 = fp.sigma0, fp.sigma1, fp.alpha2
+            fc, dfs, inv_vs = self._stribeck
             for _ in range(self.substeps):
-                z, z_mean, zdot_mean = bristle_step(z, w, h, sigma0, stribeck(w, fp))
+                z, z_mean, zdot_mean = bristle_step(z, w, h, sigma0, stribeck_g(w, fc, dfs, inv_vs))
                 # sigma1*omega and alpha2*omega are in the exact linear part; the rest is held.
                 f_bristle = sigma0 * z_mean + sigma1 * zdot_mean
                 t_load = f_bristle - sigma1 * w + t_ext

@@ -20,10 +20,20 @@ _expm1 = math.expm1
 _exp = math.exp
 
 
+def stribeck_coefficients(p: FrictionParams) -> tuple[float, float, float]:
+    """Return (Fc [N*m], Fs - Fc [N*m], 1 / vs [s/rad]): eq. 3's constants for :func:`stribeck_g`."""
+    return p.Fc, p.Fs - p.Fc, 1.0 / p.vs
+
+
+def stribeck_g(v: float, fc: float, dfs: float, inv_vs: float) -> float:
+    """Return g(v) [N*m] of eq. 3 from :func:`stribeck_coefficients` (the drive's sub-step loop)."""
+    r = v * inv_vs
+    return fc + dfs * _exp(-r * r)
+
+
 def stribeck(v: float, p: FrictionParams) -> float:
     """Return g(v) [N*m] of eq. 3 for velocity v [rad/s]."""
-    r = v / p.vs
-    return p.Fc + (p.Fs - p.Fc) * _exp(-r * r)
+    return stribeck_g(v, *stribeck_coefficients(p))
 
 
 def steady_state_friction(v: float, p: FrictionParams) -> float:
