@@ -1,0 +1,108 @@
+"""Print the README's performance table from the JSON files that `make bench` and `make soak` left in out/.
+
+    .venv/bin/python benchmarks/readme_table.py     # paste the output into README.md, "Performance"
+
+Every figure comes from those files (medians where a setting ran more than once); nothing is typed in.
+"""
+
+from __future__ import annotations
+
+import json
+import statistics
+import sys
+from pathlib import Path
+from typing import Any
+
+OUT = Path(__file__).resolve().parent.parent / "out"
+
+
+def _load(name: str) -> dict[str, Any] | None:
+    p = OUT / name
+    return dict(json.loads(p.read_text())) if p.exists() else None
+
+
+def _runs(prefix: str, mode: str) -> list[dict[str, Any]]:
+    runs = []
+    for p in sorted(OUT.glob(f"{prefix}*.json")):
+        runs += [r for r in json.loads(p.read_text())["results"] if r["mode"] == mode]
+    return runs
+
+
+def _med(values: list[Any]) -> float:
+    return float(statistics.median([float(v) for v in values if v is not None]))
+
+
+def _verdict(ok: bool) -> str:
+    return "met" if ok else "**missed**"
+
+
+def _realtime_row(label: str, runs: list[dict[str, Any]]) -> str:
+    frac = _med([r["in_time_fraction"] for r in runs])
+    p99 = _med([r["command_latency_ms"]["p99"] for r in runs])
+    rate = _med([r["achieved_rate_hz"] for r in runs])
+    return (
+        f"| {label} (x{len(runs)}) | {100 * frac:.1f} % in time, latency p99 {p99:.2f} ms, {rate:.0f} Hz achieved "
+        f"| ≥ 99 % in time | {_verdict(frac >= 0.99)} |"
+    )
+
+
+def main() -> int:
+    """Print the table (Markdown)."""
+    lines = ["| what | measured (median) | target | |", "|---|---|---|---|"]
+    off = _load("bench-offline.json")
+    if off:
+        s = off["speed"]
+        ok = min(s["rtf_none"], s["rtf_inverse_model"]) >= 100.0
+        lines.append(
+            f"| offline engine, `paper`, real-time factor (none / default compensation) | "
+            f"{s['rtf_none']:.0f}× / {s['rtf_inverse_model']:.0f}× | ≥ 100× | {_verdict(ok)} |"
+        )
+        lines.append(f"| one drive period (10 LuGre sub-steps) | {s['drive_period_us']:.1f} µs | | |")
+    ls = _runs("bench-ros-SCHED_FI-", "lockstep")
+    if ls:
+        rate = _med([r["lockstep_periods_per_wall_s"] for r in ls])
+        got = _med([r["recorder"]["drive_state_received_pct"] for r in ls if r.get("recorder")])
+        lines.append(
+            f"| lock-step, five processes, ordinary scheduling (x{len(ls)}) | {rate:.0f} periods / s, recorder got "
+            f"{got:.1f} % of the samples | ≥ 1000 / s | {_verdict(rate >= 1000)} |"
+        )
+    fifo = _runs("bench-ros-SCHED_FI-", "realtime")
+    prio = _load("bench-ros-SCHED_FI-0.json")
+    p = prio["rt_priority"] if prio else "P"
+    if fifo:
+        lines.append(_realtime_row(f"real time 1 kHz, drive + controller SCHED_FIFO {p}, recorder {p - 1}", fifo))
+    default = _runs("bench-ros-default_-", "realtime")
+    if default:
+        lines.append(_realtime_row("real time 1 kHz, default scheduling", default))
+    hog = _runs("bench-ros-hog", "realtime")
+    if hog:
+        lines.append(_realtime_row("real time 1 kHz, SCHED_FIFO, plus a CPU hog", hog))
+    stop = _load("bench-stop.json")
+    if stop:
+        bad = stop["not_zero_or_hung"]
+        lines.append(
+            f"| shutdown: SIGINT to all five at once, SCHED_FIFO + CPU hog ({stop['rounds']} rounds) | "
+            f"{stop['node_exits']} exits, median {stop['exit_s_median']} s, max {stop['exit_s_max']} s; "
+            f"{bad} not 0 or hung | every node exits 0 | {_verdict(bad == 0)} |"
+        )
+    for hz in (1000, 500):
+        soak = _load(f"soak-{hz}hz.json")
+        if not soak:
+            continue
+        r = next(r for r in soak["results"] if r["mode"] == "realtime")
+        growth = {n: s["rss_growth_pct"] for n, s in r["nodes"].items() if s["rss_growth_pct"] is not None}
+        worst = max(growth, key=lambda n: growth[n])
+        ok = growth[worst] <= 5.0 and all(s["exit_code"] == 0 for s in r["nodes"].values())
+        rec = r["recorder"]
+        missing = 100.0 * rec["missing_samples"] / (rec["written"] + rec["missing_samples"])
+        lines.append(
+            f"| 10-minute soak at {hz} Hz ([SOAK.md](SOAK.md)) | {100 * r['in_time_fraction']:.1f} % in time; largest "
+            f"RSS growth {worst} {growth[worst]} %; {missing:.1f} % of the samples missing, all counted | "
+            f"RSS growth ≤ 5 % | {_verdict(ok)} |"
+        )
+    print("\n".join(lines))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
