@@ -26,20 +26,27 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 import yaml
 
+from dc_servo_friction.cli.common import add_set_option
 from dc_servo_friction.cli.run import NODES, add_rt_priority, node_command, params_document
+from dc_servo_friction.core.schema import ConfigError, parse_set
 from dc_servo_friction.rosenv import pick_domain_id, ros_env
 
 RUN_S = 6.0
 HANG_S = 20.0
+#: Log tails of the nodes that failed (exit != 0 or hung), by "round N node"; written to --json.
+FAILED_LOGS: dict[str, list[str]] = {}
 HOG = "import time\nend = time.monotonic() + 120\nwhile time.monotonic() < end:\n    pass"
 
 
-def one_round(i: int, tmp: Path, rt_priority: int, hog: bool) -> dict[str, tuple[int, float | None]]:
+def one_round(  # noqa: PLR0917 - the benchmark's few knobs
+    i: int, tmp: Path, rt_priority: int, hog: bool, overrides: dict[str, Any], hang_s: float
+) -> dict[str, tuple[int, float | None]]:
     """Run one round; return node -> (exit code, seconds from SIGINT to exit; None if it hung)."""
-    values = {"timing.mode": "realtime", "reference.duration": 60.0, "timing.wait_subscribers": 1}
+    values = {**overrides, "timing.mode": "realtime", "reference.duration": 60.0, "timing.wait_subscribers": 1}
     per_node = {
         "drive": {"timing.drive_state_subscribers": 4},
         "recorder": {"output": str(tmp / f"bag{i}"), "storage": "mcap"},
@@ -60,7 +67,7 @@ def one_round(i: int, tmp: Path, rt_priority: int, hog: bool) -> dict[str, tuple
         for p in procs.values():
             p.send_signal(signal.SIGINT)
         took: dict[str, float] = {}
-        while time.monotonic() - sent < HANG_S and len(took) < len(procs):
+        while time.monotonic() - sent < hang_s and len(took) < len(procs):
             for n, p in procs.items():
                 if n not in took and p.poll() is not None:
                     took[n] = time.monotonic() - sent
@@ -78,7 +85,13 @@ def one_round(i: int, tmp: Path, rt_priority: int, hog: bool) -> dict[str, tuple
         if busy is not None:
             busy.kill()
             busy.wait()
-    return {n: (int(p.returncode), round(took[n], 3) if n in took else None) for n, p in procs.items()}
+    result = {n: (int(p.returncode), round(took[n], 3) if n in took else None) for n, p in procs.items()}
+    for n, (code, t) in result.items():
+        if code != 0 or t is None:  # the logs may be temporary: keep the end (the watchdog's stacks) here
+            tail = (tmp / f"{i}-{n}.log").read_text(errors="replace").splitlines()[-60:]
+            (tmp / f"failed-{i}-{n}.txt").write_text("\n".join(tail) + "\n")
+            FAILED_LOGS[f"round {i + 1} {n}"] = tail
+    return result
 
 
 def main() -> int:
@@ -88,14 +101,20 @@ def main() -> int:
     parser.add_argument("--rt-priority", type=int, default=20, metavar="P", help="SCHED_FIFO priority (0: off)")
     parser.add_argument("--no-hog", action="store_true", help="no busy loop on the other core")
     parser.add_argument("--keep", metavar="DIR", help="keep the logs (and gdb stacks of hangs) in DIR")
+    parser.add_argument("--hang", type=float, default=HANG_S, metavar="S", help=f"hang after S s (default {HANG_S:g})")
+    add_set_option(parser, "timing.stop_timeout=30 (every node; to catch a hang with gdb)")
     parser.add_argument("--json", metavar="FILE")
     args = parser.parse_args()
+    try:
+        overrides = parse_set(args.sets)
+    except ConfigError as exc:
+        parser.error(str(exc))
     rounds = []
     with tempfile.TemporaryDirectory(prefix="bench_stop_") as tmpdir:
         tmp = Path(args.keep) if args.keep else Path(tmpdir)
         tmp.mkdir(parents=True, exist_ok=True)
         for i in range(args.rounds):
-            r = one_round(i, tmp, args.rt_priority, not args.no_hog)
+            r = one_round(i, tmp, args.rt_priority, not args.no_hog, overrides, args.hang)
             rounds.append(r)
             line = ", ".join(f"{n} {c} in {'HUNG' if t is None else f'{t:.2f} s'}" for n, (c, t) in r.items())
             print(f"round {i + 1}/{args.rounds}: {line}", flush=True)
@@ -106,11 +125,13 @@ def main() -> int:
         "rounds": args.rounds,
         "rt_priority": args.rt_priority,
         "hog": not args.no_hog,
+        "overrides": overrides,
         "node_exits": len(times),
         "not_zero_or_hung": bad,
         "exit_s_median": round(statistics.median(times), 3) if times else None,
         "exit_s_max": round(max(times), 3) if times else None,
         "per_round": rounds,
+        "failed_logs": FAILED_LOGS,
     }
     print(
         f"{len(times)} node exits after SIGINT: median {summary['exit_s_median']} s, max {summary['exit_s_max']} s; "
