@@ -23,9 +23,9 @@ Design decisions (see also the README's topic contract):
   the node has ``timing.stop_timeout`` to finish; past it a watchdog (``faulthandler``, a C thread
   that needs no GIL) prints the stacks of every thread and exits 1, so a teardown stuck in the
   middleware is reported and cannot outlive its supervisor. Teardown order: executor shutdown,
-  node destruction, context shutdown. The EventsExecutor queues one C++ event per arriving message in an unbounded
-  queue: a process that cannot keep up grows without limit (the 1 kHz soak measured +84 % RSS
-  in a starved model). The followers therefore use the wait-set SingleThreadedExecutor
+  node destruction, context shutdown. The EventsExecutor queues one C++ event per arriving
+  message in an unbounded queue: a process that cannot keep up grows without limit (the 1 kHz
+  soak measured +84 % RSS in a starved model). The followers therefore use the wait-set SingleThreadedExecutor
   (``ServoNode.EXECUTOR = "waitset"``), whose only backlog is the bounded DDS history.
 * Parameters: every :class:`~dc_servo_friction.core.schema.ParamSpec` becomes a declared
   parameter with a ``ParameterDescriptor`` (description with unit and range, range, read_only). The
