@@ -1,11 +1,11 @@
 """Shutdown under load: start the five nodes in real time, SIGINT them all at once, time every exit.
 
     .venv/bin/python benchmarks/bench_stop.py                              # 10 rounds, priority 20, a CPU hog
-    .venv/bin/python benchmarks/bench_stop.py --rounds 5 --rt-priority 0 --no-hog
+    .venv/bin/python benchmarks/bench_stop.py --rounds 5 --rt-priority 0 --hogs 0
 
 Each round: recorder, model, controller, reference and drive in real time at 1 kHz (drive and
-controller under SCHED_FIFO P, the recorder P - 1, as ``dc-servo run --rt-priority P``), optionally a
-busy loop on the other core, RUN_S seconds of running, then SIGINT to all five at the same instant,
+controller under SCHED_FIFO P, the recorder P - 1, as ``dc-servo run --rt-priority P``), ``--hogs``
+busy loops beside them (default 1), RUN_S seconds of running, then SIGINT to all five at the same instant,
 as a user's Ctrl-C in a terminal does. Reported per node: exit code and seconds from the SIGINT to the
 exit. A node still alive after HANG_S is a hang: if gdb is installed its thread stacks are saved next
 to the logs (``--keep DIR``), then it is killed by its PID. Exit status 0 if every node of every
@@ -43,7 +43,7 @@ HOG = "import time\nend = time.monotonic() + 120\nwhile time.monotonic() < end:\
 
 
 def one_round(  # noqa: PLR0917 - the benchmark's few knobs
-    i: int, tmp: Path, rt_priority: int, hog: bool, overrides: dict[str, Any], hang_s: float
+    i: int, tmp: Path, rt_priority: int, hogs: int, overrides: dict[str, Any], hang_s: float
 ) -> dict[str, tuple[int, float | None]]:
     """Run one round; return node -> (exit code, seconds from SIGINT to exit; None if it hung)."""
     values = {**overrides, "timing.mode": "realtime", "reference.duration": 60.0, "timing.wait_subscribers": 1}
@@ -55,7 +55,7 @@ def one_round(  # noqa: PLR0917 - the benchmark's few knobs
     params = tmp / f"params{i}.yaml"
     params.write_text(yaml.safe_dump(params_document(values, per_node), sort_keys=False))
     env = ros_env(domain_id=pick_domain_id(salt=i), force_localhost=True)
-    busy = subprocess.Popen([sys.executable, "-c", HOG]) if hog else None
+    busy = [subprocess.Popen([sys.executable, "-c", HOG]) for _ in range(hogs)]
     procs = {}
     for n in NODES:
         log = (tmp / f"{i}-{n}.log").open("wb")
@@ -82,9 +82,9 @@ def one_round(  # noqa: PLR0917 - the benchmark's few knobs
             if p.poll() is None:
                 p.kill()
             p.wait()
-        if busy is not None:
-            busy.kill()
-            busy.wait()
+        for b in busy:
+            b.kill()
+            b.wait()
     result = {n: (int(p.returncode), round(took[n], 3) if n in took else None) for n, p in procs.items()}
     for n, (code, t) in result.items():
         if code != 0 or t is None:  # the logs may be temporary: keep the end (the watchdog's stacks) here
@@ -99,7 +99,7 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n", 1)[0])
     parser.add_argument("--rounds", type=int, default=10)
     parser.add_argument("--rt-priority", type=int, default=20, metavar="P", help="SCHED_FIFO priority (0: off)")
-    parser.add_argument("--no-hog", action="store_true", help="no busy loop on the other core")
+    parser.add_argument("--hogs", type=int, default=1, metavar="N", help="busy loops beside the nodes (default 1)")
     parser.add_argument("--keep", metavar="DIR", help="keep the logs (and gdb stacks of hangs) in DIR")
     parser.add_argument("--hang", type=float, default=HANG_S, metavar="S", help=f"hang after S s (default {HANG_S:g})")
     add_set_option(parser, "timing.stop_timeout=30 (every node; to catch a hang with gdb)")
@@ -114,7 +114,7 @@ def main() -> int:
         tmp = Path(args.keep) if args.keep else Path(tmpdir)
         tmp.mkdir(parents=True, exist_ok=True)
         for i in range(args.rounds):
-            r = one_round(i, tmp, args.rt_priority, not args.no_hog, overrides, args.hang)
+            r = one_round(i, tmp, args.rt_priority, args.hogs, overrides, args.hang)
             rounds.append(r)
             line = ", ".join(f"{n} {c} in {'HUNG' if t is None else f'{t:.2f} s'}" for n, (c, t) in r.items())
             print(f"round {i + 1}/{args.rounds}: {line}", flush=True)
@@ -124,7 +124,7 @@ def main() -> int:
         "command": " ".join(sys.argv),
         "rounds": args.rounds,
         "rt_priority": args.rt_priority,
-        "hog": not args.no_hog,
+        "hogs": args.hogs,
         "overrides": overrides,
         "node_exits": len(times),
         "not_zero_or_hung": bad,
