@@ -32,9 +32,8 @@ from typing import Any
 
 import yaml
 
-from dc_servo_friction.cli.common import add_set_option
+from dc_servo_friction.cli.common import add_set_option, set_overrides
 from dc_servo_friction.cli.run import STOP_ORDER, add_rt_priority, node_command, params_document, recorder_available
-from dc_servo_friction.core.schema import ConfigError, parse_set
 from dc_servo_friction.rosenv import pick_domain_id, ros_env
 
 CLK_TCK = os.sysconf("SC_CLK_TCK")
@@ -253,10 +252,7 @@ def main() -> int:
     add_set_option(parser, "timing.busy_wait=0 (every node)")
     parser.add_argument("--json", metavar="FILE")
     args = parser.parse_args()
-    try:
-        overrides = parse_set(args.sets)
-    except ConfigError as exc:
-        parser.error(str(exc))
+    overrides = set_overrides(parser, args)
     if args.quick:
         args.duration, args.lockstep_duration = 10.0, 5.0
     recorder = not args.no_recorder and recorder_available()

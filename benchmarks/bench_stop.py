@@ -30,9 +30,8 @@ from typing import Any
 
 import yaml
 
-from dc_servo_friction.cli.common import add_set_option
+from dc_servo_friction.cli.common import add_set_option, set_overrides
 from dc_servo_friction.cli.run import NODES, add_rt_priority, node_command, params_document
-from dc_servo_friction.core.schema import ConfigError, parse_set
 from dc_servo_friction.rosenv import pick_domain_id, ros_env
 
 RUN_S = 6.0
@@ -105,10 +104,7 @@ def main() -> int:
     add_set_option(parser, "timing.stop_timeout=30 (every node; to catch a hang with gdb)")
     parser.add_argument("--json", metavar="FILE")
     args = parser.parse_args()
-    try:
-        overrides = parse_set(args.sets)
-    except ConfigError as exc:
-        parser.error(str(exc))
+    overrides = set_overrides(parser, args)
     rounds = []
     with tempfile.TemporaryDirectory(prefix="bench_stop_") as tmpdir:
         tmp = Path(args.keep) if args.keep else Path(tmpdir)

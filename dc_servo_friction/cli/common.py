@@ -34,6 +34,14 @@ def add_set_option(parser: argparse.ArgumentParser, example: str = "drive.R_A=2.
     )
 
 
+def set_overrides(parser: argparse.ArgumentParser, args: argparse.Namespace) -> dict[str, Value]:
+    """The validated values of --set (:func:`add_set_option`); a bad one ends with the usage error (exit 2)."""
+    try:
+        return parse_set(args.sets)
+    except ConfigError as exc:
+        parser.error(str(exc))
+
+
 def add_config_options(parser: argparse.ArgumentParser) -> None:
     """Add --config, --set, --reference, --compensation and --duration."""
     parser.add_argument("--config", metavar="FILE", help="YAML parameter file (ROS params-file or nested form)")
