@@ -288,10 +288,13 @@ class BagRecorder:
         done = False
         try:
             while not done:
-                self._wake.wait(self._poll_s)
+                if not items:  # a backlog left by a flush below is drained at once
+                    self._wake.wait(self._poll_s)
                 self._wake.clear()  # an append after this is drained below or at the next poll
                 self.stats.max_queue = max(self.stats.max_queue, len(items))
-                while items:
+                # Drain until the queue is empty or a flush is due (a backlog must not delay the
+                # flush: it is the SIGKILL loss bound).
+                while items and not (dirty and time.monotonic() >= next_flush):
                     item = items.popleft()
                     if item is None:
                         done = True

@@ -533,6 +533,18 @@ def run_node(name: str, factory: Callable[[], ServoNode], argv: list[str] | None
     return code
 
 
+def shed_backlog(node: ServoNode, first: int, newest: int, max_lag: int | None) -> int:
+    """First sample a real-time follower still publishes: at most ``max_lag`` behind ``newest``.
+
+    ``first`` is the next sample it would publish; the samples it skips are counted as
+    ``skipped_samples``. ``max_lag`` None (lock-step) sheds nothing.
+    """
+    if max_lag is None or newest - max_lag <= first:
+        return first
+    node.count("skipped_samples", newest - max_lag - first)
+    return newest - max_lag
+
+
 def trajectory_of(config: Config) -> Trajectory:
     """Reference samples of the run (the same call as the offline engine)."""
     return sample(config.reference, config.friction.vs, config.control.dt_s)

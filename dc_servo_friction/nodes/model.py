@@ -39,6 +39,7 @@ from dc_servo_friction.nodes.common import (
     reference_at,
     run_node,
     set_stamp,
+    shed_backlog,
     trajectory_of,
     wait_log,
 )
@@ -92,12 +93,8 @@ class ModelNode(ServoNode):
         In real time at most ``lead + follower_max_lag`` samples below ``target`` are published: an
         overloaded model computes the older ones unpublished and counts them (``skipped_samples``).
         """
-        if self.max_lag is not None:
-            floor = target - self.lead - self.max_lag
-            first = max(self.next, self.publish_floor)
-            if floor > first:
-                self.count("skipped_samples", floor - first)
-                self.publish_floor = floor
+        first = max(self.next, self.publish_floor)
+        self.publish_floor = max(self.publish_floor, shed_backlog(self, first, target - self.lead, self.max_lag))
         publish_from = self.publish_floor
         loop, traj, dt = self.loop_model, self.traj, self.dt_s
         while self.next <= target:

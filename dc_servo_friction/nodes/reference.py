@@ -33,6 +33,7 @@ from dc_servo_friction.nodes.common import (
     newest_qos,
     run_node,
     set_stamp,
+    shed_backlog,
     trajectory_of,
     wait_log,
 )
@@ -94,9 +95,7 @@ class ReferenceNode(ServoNode):
     def _publish_upto(self, k: int) -> None:
         pos, vel, m = self.traj.position, self.traj.velocity, self._msg
         end = min(k, self.n - 1)
-        if self.max_lag is not None and end - self.max_lag > self.next:  # overloaded: shed the oldest
-            self.count("skipped_samples", end - self.max_lag - self.next)
-            self.next = end - self.max_lag
+        self.next = shed_backlog(self, self.next, end, self.max_lag)  # overloaded: shed the oldest
         while self.next <= end:
             j = self.next
             set_stamp(m, stamp_ns(j, self.dt_s))
