@@ -94,7 +94,7 @@ def compensation_table(base: Config) -> tuple[str, list[dict[str, object]]]:
     return "\n".join(lines), rows
 
 
-ROBUST_MODES = (
+ROBUST_MODES: tuple[tuple[str, dict[str, object]], ...] = (
     ("inverse_model", {"u_hat_source": "measured"}),
     ("inverse_model", {"u_hat_source": "command"}),
     ("lugre_feedforward", {}),
@@ -105,7 +105,7 @@ ROBUST_MODES = (
 def robustness_table(base: Config) -> tuple[str, list[dict[str, object]]]:
     """Table 2: improvement vs none with a wrong controller model or a different plant friction."""
     f0 = base.friction
-    cases: list[tuple[str, dict[str, float], FrictionParams | None]] = [("nominal", {}, None)]
+    cases: list[tuple[str, dict[str, object], FrictionParams | None]] = [("nominal", {}, None)]
     for name in ("R_A", "L_A", "K_phi", "J"):
         for fac in (0.8, 1.2):
             cases.append((f"controller {name} x{fac}", {f"{name}_factor": fac}, None))

@@ -22,7 +22,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import signal
 import subprocess
 import sys
 import tempfile
@@ -35,6 +34,7 @@ import yaml
 from dc_servo_friction.cli.common import add_set_option, set_overrides
 from dc_servo_friction.cli.run import STOP_ORDER, add_rt_priority, node_command, params_document, recorder_available
 from dc_servo_friction.rosenv import pick_domain_id, ros_env
+from dc_servo_friction.shutdown import stop_in_order
 
 CLK_TCK = os.sysconf("SC_CLK_TCK")
 
@@ -115,17 +115,10 @@ def run_system(  # noqa: PLR0917 - the benchmark's few knobs
     for n, p in procs.items():
         if p.poll() is None:
             stats[n] = {**stats.get(n, {}), **_proc_stats(p.pid)}
-    for group in (("drive", "controller", "model", "reference"), ("recorder",)):
-        for n in STOP_ORDER:
-            if n in group and n in procs and procs[n].poll() is None:
-                procs[n].send_signal(signal.SIGINT)
-        for n in group:
-            if n in procs:
-                try:
-                    procs[n].wait(timeout=20.0)
-                except subprocess.TimeoutExpired:
-                    procs[n].kill()
-                    procs[n].wait()
+    # One at a time, the recorder last, as `dc-servo run` stops them (dc_servo_friction.shutdown).
+    stop_in_order([procs[n] for n in STOP_ORDER if n in procs], grace_s=20.0)
+    for p in procs.values():
+        p.wait()
     codes = {n: p.returncode for n, p in procs.items()}
     reports = {n: _timing_json(logs[n]) for n in names}
     # The logs live in a temporary directory: keep the end of every failed node's log in the result.

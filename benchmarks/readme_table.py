@@ -68,9 +68,9 @@ def main() -> int:
         )
     fifo = _runs("bench-ros-SCHED_FI-", "realtime")
     prio = _load("bench-ros-SCHED_FI-0.json")
-    p = prio["rt_priority"] if prio else "P"
+    prio_s = f"{prio['rt_priority']}, recorder {prio['rt_priority'] - 1}" if prio else "P, recorder P - 1"
     if fifo:
-        lines.append(_realtime_row(f"real time 1 kHz, drive + controller SCHED_FIFO {p}, recorder {p - 1}", fifo))
+        lines.append(_realtime_row(f"real time 1 kHz, drive + controller SCHED_FIFO {prio_s}", fifo))
     default = _runs("bench-ros-default_-", "realtime")
     if default:
         lines.append(_realtime_row("real time 1 kHz, default scheduling", default))

@@ -11,6 +11,10 @@ from collections.abc import Mapping
 
 #: Domain ids we choose from (Fast DDS ports stay valid up to 232; 0 is the shared default).
 DOMAIN_RANGE = range(1, 101)
+#: Set by a supervisor (`dc-servo run`) to its PID in its nodes' environment: a node whose parent
+#: is that process asks the kernel for SIGTERM when the parent dies (nodes run in a process group
+#: of their own there, out of reach of the terminal's Ctrl-C).
+SUPERVISOR_ENV = "DC_SERVO_SUPERVISOR_PID"
 
 
 def pick_domain_id(salt: int = 0) -> int:

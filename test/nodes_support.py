@@ -19,7 +19,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from dc_servo_friction.cli.run import STOP_ORDER
 from dc_servo_friction.rosenv import ros_env
+from dc_servo_friction.shutdown import SETTLE_S
 
 NODE_EXES = ("drive", "model", "controller", "reference")
 _DOMAINS = itertools.count((os.getpid() * 13) % 60 + 101)
@@ -122,10 +124,16 @@ class Cluster:
         return node
 
     def stop_all(self) -> dict[str, int]:
-        """SIGINT every running process (all at once), wait; return name -> exit code."""
-        for p in self.procs:
+        """SIGINT every running process, one at a time in `dc-servo run`'s order; return name -> exit code.
+
+        One at a time as `dc-servo run` does (see dc_servo_friction.shutdown): a node must not
+        destroy its participant while its peers' departures arrive.
+        """
+        order = sorted(self.procs, key=lambda p: STOP_ORDER.index(p.name) if p.name in STOP_ORDER else len(STOP_ORDER))
+        for p in order:
             if p.proc.poll() is None:
-                p.proc.send_signal(signal.SIGINT)
+                p.stop()
+                time.sleep(SETTLE_S)
         return {f"{p.name}#{i}": p.stop(send=False) for i, p in enumerate(self.procs)}
 
 

@@ -2,8 +2,12 @@
 
 from __future__ import annotations
 
+import ast
+import os
+import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -12,6 +16,7 @@ pytest.importorskip("rclpy")
 
 from nodes_support import fresh_domain
 
+from dc_servo_friction.analysis.bagio import read_bag
 from dc_servo_friction.rosenv import ros_env
 
 
@@ -52,3 +57,94 @@ def test_run_reports_a_node_that_exits_early(tmp_path: Path) -> None:
     assert "node controller exited early with code 2" in res.stderr
     assert "drive.R_A" in res.stderr  # the tail of its log
     assert "Traceback" not in res.stderr
+
+
+def _children(pid: int) -> list[int]:
+    """PIDs whose parent is ``pid`` (from /proc)."""
+    out = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[1]) == pid:
+            out.append(int(stat.parent.name))
+    return out
+
+
+def _alive(pid: int) -> bool:
+    """True while ``pid`` exists and is not a zombie."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+def _start_long_run(out: Path) -> tuple[subprocess.Popen[str], list[int]]:
+    """`dc-servo run` as a terminal job (its own session and group); wait until the drive runs."""
+    env = ros_env(domain_id=fresh_domain(), force_localhost=True)
+    cmd = [sys.executable, "-m", "dc_servo_friction.cli.main", "run", "--duration", "60", "--out", str(out), "--quiet"]
+    proc = subprocess.Popen(
+        cmd,
+        env=env,
+        stdin=subprocess.DEVNULL,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+    )
+    drive_log = out / "logs" / "drive.log"
+    deadline = time.monotonic() + 90.0
+    while time.monotonic() < deadline and proc.poll() is None:
+        if drive_log.is_file() and "peers up" in drive_log.read_text(errors="replace"):
+            break
+        time.sleep(0.1)
+    assert proc.poll() is None, proc.communicate()[1][-3000:]
+    assert "peers up" in drive_log.read_text(errors="replace")
+    children = _children(proc.pid)
+    assert len(children) == 5, children
+    return proc, children
+
+
+def test_ctrl_c_reaches_the_supervisor_only_and_every_node_exits_0(tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    proc, children = _start_long_run(out)
+    try:
+        # The nodes run in a process group of their own: the terminal's SIGINT to the job's group
+        # reaches dc-servo run only, which stops them one at a time (dc_servo_friction.shutdown).
+        assert all(os.getpgid(c) != os.getpgid(proc.pid) for c in children)
+        os.killpg(proc.pid, signal.SIGINT)
+        _, err = proc.communicate(timeout=60.0)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 130, err[-3000:]
+    assert "interrupted; nodes stopped; exit codes" in err
+    codes = ast.literal_eval(err.split("exit codes ", 1)[1].splitlines()[0])
+    assert codes == dict.fromkeys(("recorder", "model", "controller", "reference", "drive"), 0), err[-3000:]
+    for node in codes:
+        log = (out / "logs" / f"{node}.log").read_text(errors="replace")
+        assert "Traceback" not in log, log[-2000:]
+
+
+def test_nodes_end_when_the_supervisor_is_killed(tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    proc, children = _start_long_run(out)
+    mcap = out / "bag" / "bag.mcap"
+    deadline = time.monotonic() + 30.0  # until the recorder has written samples
+    while time.monotonic() < deadline and not (mcap.is_file() and mcap.stat().st_size > 100_000):
+        time.sleep(0.1)
+    proc.kill()  # SIGKILL: no chance to stop its nodes
+    proc.wait(timeout=10.0)
+    deadline = time.monotonic() + 30.0
+    while time.monotonic() < deadline and any(_alive(c) for c in children):
+        time.sleep(0.1)
+    alive = [c for c in children if _alive(c)]
+    for c in alive:  # only our own processes, by PID
+        os.kill(c, signal.SIGKILL)
+    assert not alive, f"nodes still running after their supervisor died: {alive}"
+    # Each got SIGTERM from the kernel (PR_SET_PDEATHSIG) and shut down as on SIGINT: the recorder
+    # closed its bag (its log went with the supervisor's pipe, the bag did not).
+    if (out / "bag").exists():
+        run = read_bag(out / "bag")  # raises on a truncated bag
+        assert run.counts["drive/state"] > 0, run.counts

@@ -74,6 +74,7 @@ def run(args: argparse.Namespace) -> int:
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
     from rclpy.signals import SignalHandlerOptions
+    from rclpy.utilities import try_shutdown
 
     from dc_servo_friction.cli.play import message_class
 
@@ -122,7 +123,7 @@ def run(args: argparse.Namespace) -> int:
     except BrokenPipeError:  # `dc-servo echo ... | head`
         sys.stderr.close()
     finally:
-        rclpy.try_shutdown()
+        try_shutdown()
         for s, handler in previous.items():
             signal.signal(s, handler)
     return 0

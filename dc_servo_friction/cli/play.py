@@ -95,6 +95,7 @@ def run(args: argparse.Namespace) -> int:
 
     import rclpy
     from rclpy.signals import SignalHandlerOptions
+    from rclpy.utilities import try_shutdown
 
     stop: list[int] = []
     rclpy.init(args=["dc-servo-play"], signal_handler_options=SignalHandlerOptions.NO)
@@ -128,7 +129,7 @@ def run(args: argparse.Namespace) -> int:
                 break
         node.destroy_node()
     finally:
-        rclpy.try_shutdown()
+        try_shutdown()
         for s, handler in previous.items():
             signal.signal(s, handler)
     if not args.quiet:

@@ -6,13 +6,19 @@ dc_servo_friction.nodes.<name>``) with one parameter file written into the run's
 schema value of this run, in ROS params-file form), in an isolated ROS domain
 (:func:`dc_servo_friction.rosenv.ros_env`). The drive waits until all its subscribers are matched,
 so sample 0 reaches everyone. The run ends when the reference node exits 0 after its last sample
-("reference done"); then the drive, controller and model get SIGINT, then the recorder (so it
-writes everything), each escalated to SIGTERM and SIGKILL on timeouts. Every exit code is checked.
+("reference done"); then the drive, controller, model and last the recorder (so it writes
+everything) get SIGINT, one at a time, each escalated to SIGTERM and SIGKILL on timeouts. Every
+exit code is checked. One at a time, because Fast DDS 2.14 can livelock a node whose participant
+is destroyed while the peers' departures arrive (:mod:`dc_servo_friction.shutdown`).
 
-If a node exits before the reference is done, all others are stopped within a second (SIGINT,
-then SIGTERM and SIGKILL), the bag is kept, and the run names the node and its exit code and
-exits 1. Each node's output (stdout and stderr) goes to ``<out>/logs/<node>.log``; the tail of a
-failed node's log is printed. At the end the bag's analysis is printed (dc-servo analyze).
+The nodes run in a process group of their own, so a Ctrl-C in the terminal reaches only
+`dc-servo run`, which then stops them in the same order (SIGTERM is handled the same way); a
+node whose supervisor dies gets SIGTERM from the kernel (``PR_SET_PDEATHSIG``, see
+:data:`SUPERVISOR_ENV`). If a node exits before the reference is done, the others are stopped at
+once, one at a time (SIGINT, then SIGTERM and SIGKILL), the bag is kept, and the run names the
+node and its exit code and exits 1. Each node's output (stdout and stderr) goes to
+``<out>/logs/<node>.log``; the tail of a failed node's log is printed. At the end the bag's
+analysis is printed (dc-servo analyze).
 """
 
 from __future__ import annotations
@@ -34,7 +40,8 @@ from dc_servo_friction.cli.common import EXIT_USAGE, CliError, add_config_option
 from dc_servo_friction.core.params import Config
 from dc_servo_friction.core.reference import duration_s
 from dc_servo_friction.core.schema import SCHEMA, Value, validate_value
-from dc_servo_friction.rosenv import ros_env
+from dc_servo_friction.rosenv import SUPERVISOR_ENV, ros_env
+from dc_servo_friction.shutdown import stop_in_order
 
 #: Spawn order: the recorder first (it subscribes to everything), the drive last (it waits anyway).
 NODES: tuple[str, ...] = ("recorder", "model", "controller", "reference", "drive")
@@ -194,15 +201,16 @@ class Child:
         self.log_path = log
         self.progress: tuple[float, float] | None = None
         self._echo = echo
-        self._log: IO[str] = log.open("w", encoding="utf-8")
+        self._log: IO[str] = log.open("w", encoding="utf-8", buffering=1)  # line by line: `tail -f` works
         self.proc = subprocess.Popen(
             cmd,
-            env=dict(env),
+            env={**env, SUPERVISOR_ENV: str(os.getpid())},
             stdin=subprocess.DEVNULL,
             stdout=subprocess.PIPE,
             stderr=subprocess.STDOUT,
             text=True,
             bufsize=1,
+            process_group=0,  # Ctrl-C reaches only the supervisor, which stops the nodes in order
         )
         self._reader = threading.Thread(target=self._read, name=f"log-{name}", daemon=True)
         self._reader.start()
@@ -226,7 +234,7 @@ class Child:
         """Exit code, or None while running."""
         return self.proc.poll()
 
-    def signal(self, sig: int) -> None:
+    def send_signal(self, sig: int) -> None:
         """Send ``sig`` if the process still runs."""
         if self.proc.poll() is None:
             with contextlib.suppress(ProcessLookupError):
@@ -247,17 +255,13 @@ class Child:
         return "\n".join(lines[-n:])
 
 
-def stop_children(children: list[Child], grace_s: float, term_s: float = 2.0) -> None:
-    """SIGINT every running child, then SIGTERM after ``grace_s``, then SIGKILL after ``term_s`` more."""
-    for sig, wait_s in ((signal.SIGINT, grace_s), (signal.SIGTERM, term_s), (signal.SIGKILL, 5.0)):
-        running = [c for c in children if c.poll() is None]
-        if not running:
-            return
-        for c in running:
-            c.signal(sig)
-        end = time.monotonic() + wait_s
-        while time.monotonic() < end and any(c.poll() is None for c in running):
-            time.sleep(0.02)
+def in_stop_order(children: list[Child]) -> list[Child]:
+    """``children`` sorted by :data:`STOP_ORDER`."""
+    return sorted(children, key=lambda c: STOP_ORDER.index(c.name))
+
+
+def _sigterm_as_interrupt(_signum: int, _frame: object) -> None:
+    raise KeyboardInterrupt
 
 
 def _default_out() -> Path:
@@ -314,6 +318,7 @@ def run(args: argparse.Namespace) -> int:
         file=sys.stderr,
     )
     children: list[Child] = []
+    previous_term = signal.signal(signal.SIGTERM, _sigterm_as_interrupt)
     start = time.monotonic()
     failed: list[tuple[str, int]] = []
     done = False
@@ -353,17 +358,19 @@ def run(args: argparse.Namespace) -> int:
     finally:
         if show and tty:
             sys.stderr.write("\n")
+        # Each node in turn (dc_servo_friction.shutdown); the recorder last, with time to close its bag.
+        ordered = in_stop_order(children)
         if failed or interrupted:
-            stop_children(children, grace_s=0.7, term_s=0.3)
+            stop_in_order(ordered, grace_s=STOP_GRACE_S if interrupted else 1.0, term_s=0.5)
         else:
-            loop = [c for c in children if c.name != "recorder"]
-            stop_children(loop, grace_s=STOP_GRACE_S)
-            stop_children([c for c in children if c.name == "recorder"], grace_s=RECORDER_GRACE_S)
+            stop_in_order([c for c in ordered if c.name != "recorder"], grace_s=STOP_GRACE_S)
+            stop_in_order([c for c in ordered if c.name == "recorder"], grace_s=RECORDER_GRACE_S)
         for c in children:
             c.finish()
+        signal.signal(signal.SIGTERM, previous_term)
     codes = {c.name: c.proc.returncode for c in children}
     if interrupted:
-        print("dc-servo run: interrupted; nodes stopped", file=sys.stderr)
+        print(f"dc-servo run: interrupted; nodes stopped; exit codes {codes}", file=sys.stderr)
         return 130
     if failed:
         for name, rc in failed:

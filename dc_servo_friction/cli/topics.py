@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import signal
 import time
+from collections.abc import Callable
 from typing import Any
 
 from dc_servo_friction.cli.common import CliError
@@ -36,12 +37,22 @@ def add_parser(parser: argparse.ArgumentParser) -> None:
     )
 
 
+def _stamper(box: list[float]) -> Callable[[Any], None]:
+    """Subscription callback that appends the arrival time [s, monotonic] of every message to ``box``."""
+
+    def on_message(_msg: Any) -> None:
+        box.append(time.monotonic())
+
+    return on_message
+
+
 def live_topics(duration_s: float) -> list[tuple[str, str, int, float]]:
     """``(name, type, publishers, rate_hz)`` of every live topic, rates measured over ``duration_s``."""
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
     from rclpy.signals import SignalHandlerOptions
+    from rclpy.utilities import try_shutdown
 
     from dc_servo_friction.cli.play import message_class
 
@@ -73,7 +84,7 @@ def live_topics(duration_s: float) -> list[tuple[str, str, int, float]]:
                 cls: Any = message_class(types[0])
             except CliError:
                 continue
-            node.create_subscription(cls, name, lambda _m, b=box: b.append(time.monotonic()), qos, raw=True)
+            node.create_subscription(cls, name, _stamper(box), qos, raw=True)
         end = time.monotonic() + duration_s
         while not stop and time.monotonic() < end:
             executor.spin_once(timeout_sec=0.02)
@@ -87,7 +98,7 @@ def live_topics(duration_s: float) -> list[tuple[str, str, int, float]]:
         node.destroy_node()
         return out
     finally:
-        rclpy.try_shutdown()
+        try_shutdown()
         for s, handler in previous.items():
             signal.signal(s, handler)
 

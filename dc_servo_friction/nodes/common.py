@@ -23,9 +23,12 @@ Design decisions (see also the README's topic contract):
   the node has ``timing.stop_timeout`` to finish; past it a watchdog (``faulthandler``, a C thread
   that needs no GIL) prints the stacks of every thread and exits 1, so a teardown stuck in the
   middleware is reported and cannot outlive its supervisor. Teardown order: executor shutdown,
-  node destruction, context shutdown. The EventsExecutor queues one C++ event per arriving
-  message in an unbounded queue: a process that cannot keep up grows without limit (the 1 kHz
-  soak measured +84 % RSS in a starved model). The followers therefore use the wait-set SingleThreadedExecutor
+  node destruction, context shutdown. The one stuck teardown caught so far is Fast DDS's: its
+  participant can livelock when it is destroyed while peers' departures arrive, which is why
+  supervisors stop nodes one at a time (:mod:`dc_servo_friction.shutdown`).
+  The EventsExecutor queues one C++ event per arriving message in an unbounded queue: a
+  process that cannot keep up grows without limit (the 1 kHz soak measured +84 % RSS in a
+  starved model). The followers therefore use the wait-set SingleThreadedExecutor
   (``ServoNode.EXECUTOR = "waitset"``), whose only backlog is the bounded DDS history.
 * Parameters: every :class:`~dc_servo_friction.core.schema.ParamSpec` becomes a declared
   parameter with a ``ParameterDescriptor`` (description with unit and range, range, read_only). The
@@ -36,6 +39,7 @@ Design decisions (see also the README's topic contract):
 
 from __future__ import annotations
 
+import ctypes
 import faulthandler
 import gc
 import json
@@ -62,6 +66,7 @@ from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 from rclpy.task import Future
+from rclpy.utilities import try_shutdown
 from sensor_msgs.msg import JointState
 
 from dc_servo_friction.contract import JOINT_NAME
@@ -69,6 +74,7 @@ from dc_servo_friction.core.params import Config
 from dc_servo_friction.core.reference import Trajectory, sample
 from dc_servo_friction.core.schema import SCHEMA, SPECS, ConfigError, ParamSpec, Value, suggest, validate_value
 from dc_servo_friction.core.timing import NS_PER_S, Gate, StampGate, Stats
+from dc_servo_friction.rosenv import SUPERVISOR_ENV
 
 #: Depth of the reliable keep-last history of every data topic (see the module docstring).
 QOS_DEPTH = 1000
@@ -185,6 +191,29 @@ def reference_at(traj: Trajectory, k: int) -> tuple[float, float]:
     if k < n:
         return float(traj.position[k]), float(traj.velocity[k])
     return float(traj.position[n - 1]), 0.0
+
+
+#: prctl(2) option: the signal this process gets when its parent dies.
+PR_SET_PDEATHSIG = 1
+
+
+def follow_supervisor() -> None:
+    """Get SIGTERM when the supervisor that started this node dies (Linux ``PR_SET_PDEATHSIG``).
+
+    Only when :data:`~dc_servo_friction.rosenv.SUPERVISOR_ENV` names the parent: `dc-servo run`
+    starts its nodes in a process group of their own (out of reach of the terminal's Ctrl-C), so a
+    supervisor killed with SIGKILL would otherwise leave them running. Call it after the SIGTERM
+    handler is installed: a supervisor that died before the request is answered with SIGTERM too.
+    """
+    supervisor = os.environ.get(SUPERVISOR_ENV)
+    if not supervisor or not sys.platform.startswith("linux"):
+        return
+    try:
+        ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, int(signal.SIGTERM), 0, 0, 0)
+    except (OSError, AttributeError):  # pragma: no cover - no prctl in this libc
+        return
+    if str(os.getppid()) != supervisor:
+        os.kill(os.getpid(), signal.SIGTERM)
 
 
 def arm_stop_watchdog(timeout_s: float) -> None:
@@ -456,7 +485,7 @@ def make_executor(kind: str = "events") -> Any:
 
     if kind == "events":
         try:
-            from rclpy.experimental import EventsExecutor
+            from rclpy.experimental.events_executor import EventsExecutor
 
             return EventsExecutor()
         except ImportError:  # pragma: no cover - older rclpy
@@ -492,6 +521,7 @@ def run_node(name: str, factory: Callable[[], ServoNode], argv: list[str] | None
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     signal.signal(signal.SIGINT, stop.set)
     signal.signal(signal.SIGTERM, stop.set)
+    follow_supervisor()
     node: ServoNode | None = None
     executor: Any = None
     code = 0
@@ -525,7 +555,7 @@ def run_node(name: str, factory: Callable[[], ServoNode], argv: list[str] | None
             if executor is not None:
                 executor.shutdown(timeout_sec=1.0)
             node.destroy_node()
-        rclpy.try_shutdown()
+        try_shutdown()
         # A repeated SIGINT/SIGTERM during interpreter teardown must not turn exit 0 into -2:
         # Python resets its own handlers to the default at finalisation, but keeps SIG_IGN.
         signal.signal(signal.SIGINT, signal.SIG_IGN)
