@@ -77,14 +77,18 @@ def main() -> int:
     hog = _runs("bench-ros-hog", "realtime")
     if hog:
         lines.append(_realtime_row("real time 1 kHz, SCHED_FIFO, plus a CPU hog", hog))
-    stop = _load("bench-stop.json")
-    if stop:
-        bad = stop["not_zero_or_hung"]
-        lines.append(
-            f"| shutdown: SIGINT to all five at once, SCHED_FIFO + CPU hog ({stop['rounds']} rounds) | "
-            f"{stop['node_exits']} exits, median {stop['exit_s_median']} s, max {stop['exit_s_max']} s; "
-            f"{bad} not 0 or hung | every node exits 0 | {_verdict(bad == 0)} |"
-        )
+    for order, label in (
+        ("sequential", "shutdown: SIGINT one at a time, as `dc-servo run`"),
+        ("together", "shutdown: SIGINT to all five at once, as a launch's Ctrl-C"),
+    ):
+        stop = _load(f"bench-stop-{order}.json")
+        if stop:
+            bad = stop["not_zero_or_hung"] + stop["rounds_not_started"]
+            lines.append(
+                f"| {label}, SCHED_FIFO + CPU hog ({stop['rounds']} rounds) | "
+                f"{stop['node_exits']} exits, median {stop['exit_s_median']} s, max {stop['exit_s_max']} s; "
+                f"{stop['not_zero_or_hung']} not 0 or hung | every node exits 0 | {_verdict(bad == 0)} |"
+            )
     for hz in (1000, 500):
         soak = _load(f"soak-{hz}hz.json")
         if not soak:

@@ -172,22 +172,34 @@ def ros_section(python: str, duration: float, repeats: int, rt_priority: int) ->
 
 
 def stop_section(python: str, rounds: int, rt_priority: int) -> str:
-    """Section 5: shutdown under load (benchmarks/bench_stop.py): SIGINT to all five nodes at once."""
-    out = ROOT / "out" / "bench-stop.json"
-    cmd = ["benchmarks/bench_stop.py", "--rounds", str(rounds), "--rt-priority", str(rt_priority)]
-    print(f"[bench] $ {' '.join(cmd)}", file=sys.stderr)
-    proc = subprocess.run([python, *cmd, "--json", str(out)], cwd=ROOT, capture_output=True, text=True, check=False)
-    if not out.exists():
-        return f"## 5. Shutdown under load\n\n`python {' '.join(cmd)}` failed:\n\n```\n{proc.stderr[-2000:]}\n```\n"
-    doc = json.loads(out.read_text())
-    verdict = "every node exited 0" if doc["not_zero_or_hung"] == 0 else f"**{doc['not_zero_or_hung']} not 0 or hung**"
-    return (
-        "## 5. Shutdown under load\n\n"
-        f"`python {' '.join(cmd)}`: {rounds} rounds of the five nodes in real time at 1 kHz (SCHED_FIFO "
-        f"{rt_priority}) with a busy loop on the other core, then SIGINT to all five at once.\n\n"
-        "| node exits | SIGINT to exit, median / max [s] | result |\n|---|---|---|\n"
-        f"| {doc['node_exits']} | {doc['exit_s_median']} / {doc['exit_s_max']} | {verdict} |\n"
-    )
+    """Section 5: shutdown under load (benchmarks/bench_stop.py), one at a time and all at once."""
+    lines = [
+        "## 5. Shutdown under load\n",
+        f"{rounds} rounds per row of the five nodes in real time at 1 kHz (SCHED_FIFO {rt_priority}) with a busy "
+        "loop on the other core, 6 s after the drive's loop started; then SIGINT one at a time as `dc-servo run` "
+        "does, or to all five at once as a launch's Ctrl-C does (see `dc_servo_friction/shutdown.py` for why "
+        "the order matters).\n",
+        "| SIGINT | command | node exits | SIGINT to exit, median / max [s] | result |",
+        "|---|---|---|---|---|",
+    ]
+    for order in ("sequential", "together"):
+        out = ROOT / "out" / f"bench-stop-{order}.json"
+        cmd = ["benchmarks/bench_stop.py", "--order", order, "--rounds", str(rounds), "--rt-priority", str(rt_priority)]
+        print(f"[bench] $ {' '.join(cmd)}", file=sys.stderr)
+        proc = subprocess.run([python, *cmd, "--json", str(out)], cwd=ROOT, capture_output=True, text=True, check=False)
+        if not out.exists():
+            lines.append(f"| {order} | `{' '.join(cmd)}` | failed: {proc.stderr[-300:]!r} | | |")
+            continue
+        doc = json.loads(out.read_text())
+        bad, idle = doc["not_zero_or_hung"], doc["rounds_not_started"]
+        verdict = "every node exited 0" if bad == 0 else f"**{bad} not 0 or hung**"
+        if idle:
+            verdict += f"; **{idle} rounds never started**"
+        lines.append(
+            f"| {order} | `{' '.join(cmd)}` | {doc['node_exits']} | {doc['exit_s_median']} / {doc['exit_s_max']} "
+            f"| {verdict} |"
+        )
+    return "\n".join(lines) + "\n"
 
 
 def _table(results: list[dict[str, Any]]) -> str:
