@@ -319,6 +319,7 @@ def run(args: argparse.Namespace) -> int:
     )
     children: list[Child] = []
     previous_term = signal.signal(signal.SIGTERM, _sigterm_as_interrupt)
+    previous_int = signal.getsignal(signal.SIGINT)
     start = time.monotonic()
     failed: list[tuple[str, int]] = []
     done = False
@@ -359,6 +360,10 @@ def run(args: argparse.Namespace) -> int:
         if show and tty:
             sys.stderr.write("\n")
         # Each node in turn (dc_servo_friction.shutdown); the recorder last, with time to close its bag.
+        # A second Ctrl-C or SIGTERM must not cut this short: the nodes would then get SIGTERM all
+        # at once from the kernel (PR_SET_PDEATHSIG). Every step is bounded by the timeouts.
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
         ordered = in_stop_order(children)
         if failed or interrupted:
             stop_in_order(ordered, grace_s=STOP_GRACE_S if interrupted else 1.0, term_s=0.5)
@@ -368,6 +373,7 @@ def run(args: argparse.Namespace) -> int:
         for c in children:
             c.finish()
         signal.signal(signal.SIGTERM, previous_term)
+        signal.signal(signal.SIGINT, previous_int)
     codes = {c.name: c.proc.returncode for c in children}
     if interrupted:
         print(f"dc-servo run: interrupted; nodes stopped; exit codes {codes}", file=sys.stderr)
