@@ -33,6 +33,7 @@ import yaml
 
 from dc_servo_friction.cli.common import add_set_option, set_overrides
 from dc_servo_friction.cli.run import STOP_ORDER, add_rt_priority, node_command, params_document, recorder_available
+from dc_servo_friction.contract import timing_report_in
 from dc_servo_friction.rosenv import pick_domain_id, ros_env
 from dc_servo_friction.shutdown import stop_in_order
 
@@ -53,10 +54,7 @@ def _proc_stats(pid: int) -> dict[str, float]:
 
 
 def _timing_json(log: Path) -> dict[str, Any]:
-    for line in log.read_text(errors="replace").splitlines():
-        if line.startswith("TIMING_JSON "):
-            return dict(json.loads(line[len("TIMING_JSON ") :]))
-    return {}
+    return timing_report_in(log.read_text(errors="replace")) or {}
 
 
 def run_system(  # noqa: PLR0917 - the benchmark's few knobs

@@ -38,14 +38,15 @@ import yaml
 
 from dc_servo_friction.cli.common import add_set_option, set_overrides
 from dc_servo_friction.cli.run import NODES, STOP_ORDER, add_rt_priority, node_command, params_document
+from dc_servo_friction.contract import DRIVE_STARTED, timing_report_in
 from dc_servo_friction.rosenv import pick_domain_id, ros_env
 from dc_servo_friction.shutdown import SETTLE_S
 
 RUN_S = 6.0
 START_S = 60.0
 HANG_S = 20.0
-#: What the drive logs when its loop starts (nodes/drive.py).
-STARTED = b"peers up: starting"
+#: What the drive logs when its loop starts.
+STARTED = DRIVE_STARTED.encode()
 #: Log tails of the nodes that failed (exit != 0 or hung), by "round N node"; written to --json.
 FAILED_LOGS: dict[str, list[str]] = {}
 HOG = "import time\nend = time.monotonic() + 120\nwhile time.monotonic() < end:\n    pass"
@@ -124,11 +125,9 @@ def _sigint_and_time(procs: dict[str, subprocess.Popen[bytes]], hang_s: float) -
 
 
 def drive_samples(log: Path) -> int | None:
-    """Samples the drive ran before it stopped (its TIMING_JSON line), None if it printed none."""
-    for line in log.read_text(errors="replace").splitlines():
-        if line.startswith("TIMING_JSON "):
-            return int(json.loads(line.removeprefix("TIMING_JSON ")).get("samples", 0))
-    return None
+    """Samples the drive ran before it stopped (its timing report), None if it printed none."""
+    report = timing_report_in(log.read_text(errors="replace"))
+    return None if report is None else int(report.get("samples", 0))
 
 
 def main() -> int:

@@ -7,10 +7,25 @@ second axis.
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass
+from typing import Any
 
 #: The one joint every JointState of the contract names.
 JOINT_NAME = "motor"
+
+#: Start of the line with a node's timing report (JSON) that every node prints at shutdown.
+TIMING_JSON = "TIMING_JSON "
+#: Start of the drive's log message once its loop starts (after all its peers are matched).
+DRIVE_STARTED = "peers up: starting"
+
+
+def timing_report_in(text: str) -> dict[str, Any] | None:
+    """The timing report a node printed at shutdown (its :data:`TIMING_JSON` line), None if absent."""
+    for line in text.splitlines():
+        if line.startswith(TIMING_JSON):
+            return dict(json.loads(line.removeprefix(TIMING_JSON)))
+    return None
 
 
 @dataclass(frozen=True)

@@ -8,7 +8,6 @@ domain. Waits are explicit, with timeouts (:meth:`Probe.wait_for`), never bare s
 from __future__ import annotations
 
 import itertools
-import json
 import os
 import signal
 import subprocess
@@ -20,8 +19,9 @@ from pathlib import Path
 from typing import Any
 
 from dc_servo_friction.cli.run import STOP_ORDER
+from dc_servo_friction.contract import timing_report_in
 from dc_servo_friction.rosenv import ros_env
-from dc_servo_friction.shutdown import SETTLE_S
+from dc_servo_friction.shutdown import stop_in_order
 
 NODE_EXES = ("drive", "model", "controller", "reference")
 _DOMAINS = itertools.count((os.getpid() * 13) % 60 + 101)
@@ -87,10 +87,10 @@ class NodeProc:
         return self.err_path.read_text(encoding="utf-8", errors="replace")
 
     def timing_report(self) -> dict[str, Any]:
-        """The TIMING_JSON line printed at shutdown."""
-        for line in self.stdout.splitlines():
-            if line.startswith("TIMING_JSON "):
-                return dict(json.loads(line[len("TIMING_JSON ") :]))
+        """The timing report printed at shutdown (its TIMING_JSON line)."""
+        report = timing_report_in(self.stdout)
+        if report is not None:
+            return report
         msg = f"{self.name}: no TIMING_JSON in stdout:\n{self.stdout[-2000:]}\n{self.stderr[-2000:]}"
         raise AssertionError(msg)
 
@@ -130,10 +130,7 @@ class Cluster:
         destroy its participant while its peers' departures arrive.
         """
         order = sorted(self.procs, key=lambda p: STOP_ORDER.index(p.name) if p.name in STOP_ORDER else len(STOP_ORDER))
-        for p in order:
-            if p.proc.poll() is None:
-                p.stop()
-                time.sleep(SETTLE_S)
+        stop_in_order([p.proc for p in order], grace_s=30.0)  # escalated: the test then fails on the code
         return {f"{p.name}#{i}": p.stop(send=False) for i, p in enumerate(self.procs)}
 
 

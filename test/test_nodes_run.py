@@ -17,6 +17,7 @@ pytest.importorskip("rclpy")
 from nodes_support import fresh_domain
 
 from dc_servo_friction.analysis.bagio import read_bag
+from dc_servo_friction.contract import DRIVE_STARTED
 from dc_servo_friction.rosenv import ros_env
 
 
@@ -96,11 +97,11 @@ def _start_long_run(out: Path) -> tuple[subprocess.Popen[str], list[int]]:
     drive_log = out / "logs" / "drive.log"
     deadline = time.monotonic() + 90.0
     while time.monotonic() < deadline and proc.poll() is None:
-        if drive_log.is_file() and "peers up" in drive_log.read_text(errors="replace"):
+        if drive_log.is_file() and DRIVE_STARTED in drive_log.read_text(errors="replace"):
             break
         time.sleep(0.1)
     assert proc.poll() is None, proc.communicate()[1][-3000:]
-    assert "peers up" in drive_log.read_text(errors="replace")
+    assert DRIVE_STARTED in drive_log.read_text(errors="replace")
     children = _children(proc.pid)
     assert len(children) == 5, children
     return proc, children

@@ -37,6 +37,7 @@ from pathlib import Path
 from typing import IO, Any
 
 from dc_servo_friction.cli.common import EXIT_USAGE, CliError, add_config_options, config_values
+from dc_servo_friction.contract import TIMING_JSON
 from dc_servo_friction.core.params import Config
 from dc_servo_friction.core.reference import duration_s
 from dc_servo_friction.core.schema import SCHEMA, Value, validate_value
@@ -251,7 +252,7 @@ class Child:
             lines = self.log_path.read_text(encoding="utf-8", errors="replace").splitlines()
         except OSError:
             return ""
-        lines = [ln for ln in lines if not ln.startswith(("progress ", "TIMING_JSON "))]
+        lines = [ln for ln in lines if not ln.startswith(("progress ", TIMING_JSON))]
         return "\n".join(lines[-n:])
 
 

@@ -69,7 +69,7 @@ from rclpy.task import Future
 from rclpy.utilities import try_shutdown
 from sensor_msgs.msg import JointState
 
-from dc_servo_friction.contract import JOINT_NAME
+from dc_servo_friction.contract import JOINT_NAME, TIMING_JSON
 from dc_servo_friction.core.params import Config
 from dc_servo_friction.core.reference import Trajectory, sample
 from dc_servo_friction.core.schema import SCHEMA, SPECS, ConfigError, ParamSpec, Value, suggest, validate_value
@@ -455,7 +455,7 @@ class ServoNode(Node):
         if self.counters:
             lines.append(f"[{self.get_name()}]   counters: {json.dumps(self.counters, sort_keys=True)}")
         print("\n".join(lines), flush=True)
-        print("TIMING_JSON " + json.dumps(rep, sort_keys=True, default=str), flush=True)
+        print(TIMING_JSON + json.dumps(rep, sort_keys=True, default=str), flush=True)
 
     # ---- the loop ---------------------------------------------------------------------------
     def loop(self, executor: Any, stop: StopFlag) -> int:

@@ -34,6 +34,7 @@ from typing import Any
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
+from dc_servo_friction.contract import DRIVE_STARTED
 from dc_servo_friction.core.drive import DcDrive
 from dc_servo_friction.core.params import Config
 from dc_servo_friction.core.timing import (
@@ -225,7 +226,7 @@ class DriveNode(ServoNode):
         end = time.monotonic_ns() + int(self.timing("settle") * NS_PER_S)
         while not stop and time.monotonic_ns() < end:
             executor.spin_once(timeout_sec=0.02)
-        self.get_logger().info(f"peers up: starting {self.timing('mode')} at {self.config.control.rate_hz:g} Hz")
+        self.get_logger().info(f"{DRIVE_STARTED} {self.timing('mode')} at {self.config.control.rate_hz:g} Hz")
 
     def loop(self, executor: Any, stop: StopFlag) -> int:
         """Wait for the peers, then run the selected timing mode until stopped."""
