@@ -3,9 +3,10 @@
 Why not all at once: ROS 2 Jazzy's Fast DDS (2.14) can livelock when a participant is destroyed
 while a discovery callback runs. ``rmw_fastrtps`` destroys the participant with
 ``DomainParticipant::set_listener(nullptr)``, which waits, with an infinite timeout, for running
-discovery callbacks to end. The deadline ``steady_clock::time_point::max()`` overflows when
-libstdc++ converts it to the system clock. ``pthread_cond_timedwait`` then returns at once, so
-the thread spins while holding the participant's mutex. A discovery callback already inside
+discovery callbacks to end. Read from the disassembly: the deadline
+``steady_clock::time_point::max()`` overflows when it is converted to the system clock, so
+``pthread_cond_timedwait`` returns at once and the thread spins while holding the participant's
+mutex (gdb caught it in ``clock_gettime`` inside that loop, not asleep). A discovery callback already inside
 (``onReaderDiscovery`` when a peer removes a reader) needs that mutex to finish, and it never
 gets it. This was caught with gdb in ``benchmarks/bench_stop.py``, which SIGINTs all five nodes at
 once. The discovery traffic that triggers it is the peers' own teardown, so stopping peers

@@ -109,6 +109,13 @@ def run(args: argparse.Namespace) -> int:
             if all(p.get_subscription_count() > 0 for p in pubs.values()):
                 break
             time.sleep(0.01)  # polling the graph (no executor runs in this process)
+        if not args.quiet:
+            matched = {n: p.get_subscription_count() for n, p in pubs.items()}
+            print(
+                f"dc-servo play: {len(plan)} messages at {args.rate:g}x; subscribers {matched}",
+                file=sys.stderr,
+                flush=True,
+            )
         rounds = 0
         while not stop:
             t0_log = plan[0][0]
