@@ -151,6 +151,7 @@ class Probe:
         self.executor.add_node(self.node)
         self.messages: dict[str, list[Any]] = {}
         self.arrivals: dict[str, list[float]] = {}
+        self.subscriptions: dict[str, Any] = {}
         self._rt = rt_priority > 0 and _set_scheduler(os.SCHED_FIFO, rt_priority)
 
     def record(self, topic: str, msg_type: Any, qos: Any = None) -> list[Any]:
@@ -164,8 +165,20 @@ class Probe:
             box.append(msg)
             times.append(time.monotonic())
 
-        self.node.create_subscription(msg_type, topic, cb, qos if qos is not None else data_qos())
+        self.subscriptions[topic] = self.node.create_subscription(
+            msg_type, topic, cb, qos if qos is not None else data_qos()
+        )
         return box
+
+    def wait_matched(self, topics: Iterable[str], timeout: float) -> None:
+        """Wait until this probe's own readers of ``topics`` have matched a publisher each.
+
+        A publisher that sees this probe matched may still publish before the probe's reader has
+        matched it (discovery is not symmetric); such samples never reach a volatile reader.
+        """
+        names = list(topics)
+        what = f"publishers matched on {names}"
+        self.wait_for(lambda: all(self.subscriptions[t].get_publisher_count() > 0 for t in names), timeout, what)
 
     def publisher(self, topic: str, msg_type: Any) -> Any:
         """A publisher with the data QoS."""

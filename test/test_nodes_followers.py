@@ -61,6 +61,8 @@ def test_frozen_followers_resume_at_the_present_and_count_what_they_skipped(tmp_
         model = cluster.start("model", params)
         loop = {**params, "timing.wait_subscribers": 0}
         cluster.start("controller", loop)
+        # The followers publish nothing before the drive's sample 0: make sure the probe hears them.
+        probe.wait_matched(("reference", "model/state", "model/command"), 60.0)
         cluster.start("drive", {**loop, "timing.drive_state_subscribers": 4})  # + the probe
         probe.wait_for(lambda: len(rec["reference"]) >= RATE_HZ * 1.0, 60.0, "one second of the run")
         for p in (ref, model):

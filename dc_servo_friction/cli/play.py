@@ -23,6 +23,10 @@ from dc_servo_friction.cli.common import CliError
 DEPTH = 1000
 
 
+#: After every publisher has a subscriber (``--wait``), wait this long [s] before the first message.
+MATCH_SETTLE_S = 0.25
+
+
 def message_class(msgtype: str) -> Any:
     """The rosidl class of ``pkg/msg/Name`` (CliError if its package is not installed)."""
     pkg, _, name = msgtype.partition("/msg/")
@@ -107,6 +111,9 @@ def run(args: argparse.Namespace) -> int:
         deadline = time.monotonic() + args.wait
         while args.wait > 0 and not stop and time.monotonic() < deadline:
             if all(p.get_subscription_count() > 0 for p in pubs.values()):
+                # Matched on our side does not mean the subscriber has matched us yet (discovery is
+                # not symmetric): give its side a moment, or the first messages never reach it.
+                time.sleep(MATCH_SETTLE_S)
                 break
             time.sleep(0.01)  # polling the graph (no executor runs in this process)
         if not args.quiet:
