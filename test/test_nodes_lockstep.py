@@ -37,7 +37,9 @@ def test_lockstep_run_equals_offline_engine(tmp_path: Path, mode: str) -> None:
         "compensation.mode": mode,
     }
     cluster = Cluster(domain, tmp_path)
-    probe = Probe(domain)
+    # The probe records 7 topics of a loop that runs as fast as it can: under SCHED_FIFO (if
+    # permitted) it keeps up, so no sample falls out of the depth-1000 histories before it is taken.
+    probe = Probe(domain, rt_priority=5)
     topics = (
         "drive/state",
         "drive/command",
@@ -59,6 +61,7 @@ def test_lockstep_run_equals_offline_engine(tmp_path: Path, mode: str) -> None:
         probe.wait_for(lambda: ref.proc.poll() is not None, 60.0, "the reference node to finish ('reference done')")
         assert ref.proc.returncode == 0, ref.stderr
         assert "reference done" in ref.stderr
+        assert drive.stop() == 0, drive.stderr  # the loop would run on past the reference's end
         probe.wait_for(lambda: all(len(rec[t]) >= n for t in topics), 20.0, f"{n} samples on every topic")
         codes = cluster.stop_all()
     finally:
