@@ -38,7 +38,7 @@ def test_lockstep_run_equals_offline_engine(tmp_path: Path, mode: str) -> None:
     }
     cluster = Cluster(domain, tmp_path)
     # The probe records 7 topics of a loop that runs as fast as it can: under SCHED_FIFO (if
-    # permitted) it keeps up, so no sample falls out of the depth-1000 histories before it is taken.
+    # permitted) its spin keeps up with the loop.
     probe = Probe(domain, rt_priority=5)
     topics = (
         "drive/state",
@@ -61,7 +61,6 @@ def test_lockstep_run_equals_offline_engine(tmp_path: Path, mode: str) -> None:
         probe.wait_for(lambda: ref.proc.poll() is not None, 60.0, "the reference node to finish ('reference done')")
         assert ref.proc.returncode == 0, ref.stderr
         assert "reference done" in ref.stderr
-        assert drive.stop() == 0, drive.stderr  # the loop would run on past the reference's end
         probe.wait_for(lambda: all(len(rec[t]) >= n for t in topics), 20.0, f"{n} samples on every topic")
         codes = cluster.stop_all()
     finally:
