@@ -17,6 +17,7 @@ import shutil
 import subprocess
 import sys
 import sysconfig
+import time
 from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -74,6 +75,44 @@ def pytest_configure(config: pytest.Config) -> None:
     os.environ.update(_isolated_ros_vars())
     for key in OFF_LOOPBACK_VARS:
         os.environ.pop(key, None)
+    config.stash[_SESSION_START] = time.time()
+
+
+#: Where Fast DDS keeps its shared-memory segments, port semaphores and lock files.
+SHM_DIR = Path("/dev/shm")
+_SESSION_START = pytest.StashKey[float]()
+
+
+def _shm_in_use() -> set[str]:
+    """Paths under /dev/shm that some process has mapped or open."""
+    used: set[str] = set()
+    for proc in Path("/proc").glob("[0-9]*"):
+        try:
+            used.update(line.split()[-1] for line in (proc / "maps").read_text().splitlines() if "/dev/shm/" in line)
+            used.update(os.readlink(fd) for fd in (proc / "fd").iterdir())
+        except OSError:
+            continue
+    return used
+
+
+def pytest_unconfigure(config: pytest.Config) -> None:
+    """Remove the Fast DDS shared memory that this run's killed processes left behind.
+
+    Tests kill node processes on purpose (SIGKILL fault injection), and those leave their Fast DDS
+    segments in /dev/shm. Left to pile up over runs, they slowed discovery until tests timed out
+    (measured: 371 stale files, four different tests timing out in four clean-clone runs; none
+    after they were removed). Only files created during this run that no process uses are removed.
+    """
+    start = config.stash.get(_SESSION_START, None)
+    if start is None or not SHM_DIR.is_dir():
+        return
+    used = _shm_in_use()
+    for f in [*SHM_DIR.glob("fastrtps_*"), *SHM_DIR.glob("sem.fastrtps_*")]:
+        try:
+            if f.stat().st_mtime >= start and str(f) not in used:
+                f.unlink()
+        except OSError:
+            continue
 
 
 def pytest_report_header() -> str:
