@@ -12,6 +12,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
 import shutil
 import subprocess
@@ -88,10 +89,14 @@ def _shm_in_use() -> set[str]:
     used: set[str] = set()
     for proc in Path("/proc").glob("[0-9]*"):
         try:
-            used.update(line.split()[-1] for line in (proc / "maps").read_text().splitlines() if "/dev/shm/" in line)
-            used.update(os.readlink(fd) for fd in (proc / "fd").iterdir())
-        except OSError:
+            maps = (proc / "maps").read_text().splitlines()
+            fds = list((proc / "fd").iterdir())
+        except OSError:  # gone, or not ours to read
             continue
+        used.update(line.split(maxsplit=5)[-1].removesuffix(" (deleted)") for line in maps if "/dev/shm/" in line)
+        for fd in fds:  # one closed fd must not hide the others
+            with contextlib.suppress(OSError):
+                used.add(os.readlink(fd))
     return used
 
 
