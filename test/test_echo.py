@@ -46,7 +46,7 @@ def test_echo_once_field_and_live_topics(tmp_path: Path) -> None:
                 tmp_path,
                 "field",
             ),
-            "topics": start_process([cli, "topics", "--duration", "5"], domain, tmp_path, "topics"),
+            "topics": start_process([cli, "topics", "--duration", "10"], domain, tmp_path, "topics"),  # 5 s discovery
         }
         k = 0
         end = time.monotonic() + 60.0
