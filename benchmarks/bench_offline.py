@@ -24,11 +24,12 @@ import numpy as np
 from dc_servo_friction.analysis.metrics import compute
 from dc_servo_friction.core.drive import DcDrive
 from dc_servo_friction.core.engine import RunResult, simulate, with_overrides
+from dc_servo_friction.core.names import COMPENSATION_MODES
 from dc_servo_friction.core.params import Config, FrictionParams
 from dc_servo_friction.core.reference import SCALES
 from dc_servo_friction.core.schedule import max_gain
 
-MODES = ("none", "inverse_model", "model_following", "integral", "lugre_feedforward")
+MODES = COMPENSATION_MODES
 
 
 def rms_error(result: RunResult) -> float:

@@ -68,6 +68,7 @@ import numpy as np
 
 from dc_servo_friction import __version__
 from dc_servo_friction.contract import JOINT_NAME, JOINT_STATE, TOPIC_BY_NAME
+from dc_servo_friction.core.names import STORAGES
 from dc_servo_friction.core.timing import stamp_ns
 
 if TYPE_CHECKING:
@@ -80,7 +81,6 @@ if TYPE_CHECKING:
     from dc_servo_friction.core.schedule import GainDecision
 
 #: Storage plugins we write and read.
-STORAGES: tuple[str, ...] = ("mcap", "sqlite3")
 #: Value of the ``format`` custom_data key.
 FORMAT = "dc_servo_friction/1"
 #: Name of the copy of custom_data written when the recording starts.

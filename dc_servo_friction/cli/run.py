@@ -38,6 +38,7 @@ from typing import IO, Any
 
 from dc_servo_friction.cli.common import EXIT_USAGE, CliError, add_config_options, config_values
 from dc_servo_friction.contract import TIMING_JSON
+from dc_servo_friction.core.names import STORAGES, TIMING_MODES
 from dc_servo_friction.core.params import Config
 from dc_servo_friction.core.reference import duration_s
 from dc_servo_friction.core.schema import SCHEMA, Value, validate_value
@@ -83,12 +84,12 @@ def add_parser(parser: argparse.ArgumentParser) -> None:
     add_config_options(parser)
     parser.add_argument(
         "--timing",
-        choices=("lockstep", "realtime"),
+        choices=TIMING_MODES,
         default="lockstep",
         help="timing.mode of the nodes (default lockstep: deterministic, equals dc-servo simulate)",
     )
     parser.add_argument("--out", metavar="DIR", help="run directory: bag, params.yaml, logs/ (default out/run-<time>)")
-    parser.add_argument("--storage", choices=("mcap", "sqlite3"), default="mcap", help="bag storage (default mcap)")
+    parser.add_argument("--storage", choices=STORAGES, default="mcap", help="bag storage (default mcap)")
     parser.add_argument(
         "--domain-id", type=int, metavar="N", help="ROS_DOMAIN_ID (default: kept if set, else isolated)"
     )

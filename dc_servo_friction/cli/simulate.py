@@ -19,6 +19,7 @@ from dc_servo_friction.analysis.metrics import compute
 from dc_servo_friction.cli.common import CliError, Progress, add_config_options, config_values
 from dc_servo_friction.core.controller import MODES
 from dc_servo_friction.core.engine import RunResult, simulate
+from dc_servo_friction.core.names import STORAGES
 from dc_servo_friction.core.params import Config
 from dc_servo_friction.core.reference import SCALES
 from dc_servo_friction.core.schema import ConfigError
@@ -38,7 +39,7 @@ def add_parser(parser: argparse.ArgumentParser) -> None:
         help="run several compensation modes (comma list; default all) on the same reference, one table",
     )
     parser.add_argument("--out", metavar="DIR", help="write one bag per run into DIR (refused if a bag exists)")
-    parser.add_argument("--storage", choices=("mcap", "sqlite3"), default="mcap", help="bag storage (default mcap)")
+    parser.add_argument("--storage", choices=STORAGES, default="mcap", help="bag storage (default mcap)")
     parser.add_argument("--json", metavar="FILE", help="write the metrics, one object per run, to FILE")
     parser.add_argument("--quiet", action="store_true", help="no progress output")
 

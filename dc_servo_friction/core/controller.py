@@ -45,10 +45,12 @@ from typing import NamedTuple
 
 from dc_servo_friction.core.filters import DiscreteTF, QFilter, tustin_tf
 from dc_servo_friction.core.lugre import LuGreObserver
+from dc_servo_friction.core.names import COMPENSATION_MODES
 from dc_servo_friction.core.params import Config, DriveParams
 from dc_servo_friction.core.schedule import controller_tf
 
-MODES = ("none", "inverse_model", "model_following", "integral", "lugre_feedforward")
+#: The compensation modes (:data:`~dc_servo_friction.core.names.COMPENSATION_MODES`).
+MODES = COMPENSATION_MODES
 #: Fade-out time constant of u_comp when the no-load model is lost [s].
 FALLBACK_TAU_S = 0.05
 

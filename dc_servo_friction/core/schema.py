@@ -16,6 +16,16 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from dc_servo_friction.core.names import (
+    COMPENSATION_MODES,
+    KP_SCHEDULES,
+    MULTIPLE_PUBLISHER_POLICIES,
+    REFERENCE_NAMES,
+    STABILITY_POLICIES,
+    TIMING_MODES,
+    U_HAT_SOURCES,
+)
+
 Value = bool | int | float | str | list[float]
 
 
@@ -116,7 +126,7 @@ SCHEMA: tuple[ParamSpec, ...] = (
         "paper",
         "",
         "P gain source: paper (Kp*x_d = Kp_xd, eq. 11), table (log-log look-up), fixed (control.Kp)",
-        choices=("paper", "table", "fixed"),
+        choices=KP_SCHEDULES,
     ),
     ParamSpec("control.Kp", 10.0, "V/rad", "fixed P gain (Kp_schedule = fixed)", low=0.0, low_open=True),
     ParamSpec("control.Kp_xd", 1.0, "V", "product Kp * x_d of eq. 11 (paper: 0.1 to 1)", low=0.0, low_open=True),
@@ -131,7 +141,7 @@ SCHEMA: tuple[ParamSpec, ...] = (
         "clamp",
         "",
         "scheduled gain beyond the margins: clamp it to the limit or refuse to start",
-        choices=("clamp", "refuse"),
+        choices=STABILITY_POLICIES,
     ),
     ParamSpec("control.min_gain_margin_db", 6.0, "dB", "required gain margin of the no-load loop", low=0.0, high=60.0),
     ParamSpec(
@@ -147,7 +157,7 @@ SCHEMA: tuple[ParamSpec, ...] = (
         "",
         "friction compensation: none, inverse_model, model_following (eqs. 9-10); "
         "baselines integral, lugre_feedforward",
-        choices=("none", "inverse_model", "model_following", "integral", "lugre_feedforward"),
+        choices=COMPENSATION_MODES,
     ),
     ParamSpec(
         "compensation.tau_q",
@@ -171,7 +181,7 @@ SCHEMA: tuple[ParamSpec, ...] = (
         "",
         "inverse_model: u_hat_A from eq. 9 on the measured current (the paper) "
         "or the voltage commanded over the last period",
-        choices=("measured", "command"),
+        choices=U_HAT_SOURCES,
     ),
     ParamSpec("compensation.gain", 1.0, "", "factor on u_comp (1 = the paper's eq. 10)", low=0.0, high=2.0),
     ParamSpec(
@@ -188,7 +198,7 @@ SCHEMA: tuple[ParamSpec, ...] = (
         "paper",
         "",
         "trajectory: paper (Figs. 2-3 worst case), sine, trapezoid, steps",
-        choices=("paper", "sine", "trapezoid", "steps"),
+        choices=REFERENCE_NAMES,
     ),
     ParamSpec("reference.amplitude", 1.0e-2, "rad", "amplitude A (paper: 1e-2 rad)", low=0.0, low_open=True),
     ParamSpec("reference.frequency", 0.0, "Hz", "frequency; 0 = the paper's vs / (10 * 2 pi * 1e-2 rad)", low=0.0),
@@ -212,7 +222,7 @@ SCHEMA += (
         "realtime",
         "",
         "realtime: fixed-rate wall-clock loops; lockstep: the drive advances only when the command arrived",
-        choices=("realtime", "lockstep"),
+        choices=TIMING_MODES,
         read_only=True,
     ),
     ParamSpec(
@@ -322,7 +332,7 @@ SCHEMA += (
         "",
         "drive: while drive/command has more than one publisher, apply 0 V (safe_state) or the first command "
         "per sample",
-        choices=("safe_state", "first_wins"),
+        choices=MULTIPLE_PUBLISHER_POLICIES,
     ),
     ParamSpec("timing.peer_log_period", 2.0, "s", "log what a node waits for this often", low=0.1, high=3600.0),
     ParamSpec("timing.diagnostics_period", 1.0, "s", "period of the diagnostics topic", low=0.1, high=3600.0),

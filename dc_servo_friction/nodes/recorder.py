@@ -55,9 +55,10 @@ from rcl_interfaces.msg import (
 from rcl_interfaces.srv import GetParameters, ListParameters
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from dc_servo_friction.analysis.bagio import STORAGES, BagError, custom_data_for, utc_now_iso
+from dc_servo_friction.analysis.bagio import BagError, custom_data_for, utc_now_iso
 from dc_servo_friction.analysis.recording import DEFAULT_FLUSH_PERIOD_S, DEFAULT_QUEUE_SIZE, BagRecorder
 from dc_servo_friction.contract import TOPICS
+from dc_servo_friction.core.names import STORAGES
 from dc_servo_friction.core.schema import ConfigError
 from dc_servo_friction.nodes.common import ServoNode, StopFlag, data_qos, plain, run_node, spin_batch
 

@@ -18,7 +18,7 @@ from nodes_support import NODE_EXES, fresh_domain, no_traceback, wait_until
 
 from dc_servo_friction.rosenv import ros_env
 
-CONFIG = Path(__file__).resolve().parents[1] / "config" / "dc_servo.yaml"
+CONFIG = Path(__file__).resolve().parents[2] / "config" / "dc_servo.yaml"
 EXES = (*NODE_EXES, "recorder")
 
 

@@ -29,7 +29,7 @@ from dc_servo_friction.cli.main import SUBCOMMANDS
 from dc_servo_friction.core.schema import SCHEMA
 from dc_servo_friction.rosenv import ros_env
 
-REPO = Path(__file__).resolve().parent.parent
+REPO = Path(__file__).resolve().parents[2]
 PACKAGE = "dc_servo_friction"
 #: The executables issue 2 asks for: one per node, and the user-facing CLI.
 NODES = ("drive", "model", "controller", "reference", "recorder")

@@ -8,7 +8,7 @@ import yaml
 
 from dc_servo_friction.core.schema import SCHEMA, flatten, load_config_file
 
-CONFIG = Path(__file__).resolve().parents[1] / "config" / "dc_servo.yaml"
+CONFIG = Path(__file__).resolve().parents[2] / "config" / "dc_servo.yaml"
 
 
 def _default(value: object) -> object:

@@ -1,0 +1,24 @@
+"""The one list of every named choice: compensation modes, references, schedules, timing modes, storages.
+
+The schema (:mod:`dc_servo_friction.core.schema`) takes its ``choices`` from here, and so do the core, the
+nodes, the CLI, the benchmarks and the tests. Add a name here and nowhere else.
+"""
+
+from __future__ import annotations
+
+#: Friction compensation modes (``compensation.mode``): the paper's two readings of eqs. 9-10 and baselines.
+COMPENSATION_MODES: tuple[str, ...] = ("none", "inverse_model", "model_following", "integral", "lugre_feedforward")
+#: Sources of u_hat_A in ``inverse_model`` (``compensation.u_hat_source``).
+U_HAT_SOURCES: tuple[str, ...] = ("measured", "command")
+#: Reference trajectories (``reference.name``).
+REFERENCE_NAMES: tuple[str, ...] = ("paper", "sine", "trapezoid", "steps")
+#: P gain sources (``control.Kp_schedule``).
+KP_SCHEDULES: tuple[str, ...] = ("paper", "table", "fixed")
+#: What happens to a gain beyond the margins (``control.stability_policy``).
+STABILITY_POLICIES: tuple[str, ...] = ("clamp", "refuse")
+#: Timing modes of the ROS nodes (``timing.mode``).
+TIMING_MODES: tuple[str, ...] = ("realtime", "lockstep")
+#: What the drive does while ``drive/command`` has a second source (``timing.multiple_publishers``).
+MULTIPLE_PUBLISHER_POLICIES: tuple[str, ...] = ("safe_state", "first_wins")
+#: rosbag2 storage plugins the recorder and ``simulate --out`` write.
+STORAGES: tuple[str, ...] = ("mcap", "sqlite3")
