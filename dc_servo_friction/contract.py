@@ -7,6 +7,7 @@ second axis.
 
 from __future__ import annotations
 
+import importlib
 import json
 from dataclasses import dataclass
 from typing import Any
@@ -44,6 +45,8 @@ class Topic:
 
 
 JOINT_STATE = "sensor_msgs/msg/JointState"
+DIAGNOSTIC_ARRAY = "diagnostic_msgs/msg/DiagnosticArray"
+CLOCK = "rosgraph_msgs/msg/Clock"
 
 TOPICS: tuple[Topic, ...] = (
     Topic("reference", JOINT_STATE, "position = theta_ref [rad], velocity = omega_ref [rad/s]"),
@@ -59,10 +62,40 @@ TOPICS: tuple[Topic, ...] = (
     Topic("controller/compensation", JOINT_STATE, "effort = u_comp [V]; position = tracking error [rad]"),
     Topic(
         "diagnostics",
-        "diagnostic_msgs/msg/DiagnosticArray",
+        DIAGNOSTIC_ARRAY,
         "per node, 1 Hz: rate, jitter, misses, latency, stale, rejected",
     ),
-    Topic("clock", "rosgraph_msgs/msg/Clock", "simulation time in lock-step mode"),
+    Topic("clock", CLOCK, "simulation time in lock-step mode"),
 )
 
 TOPIC_BY_NAME: dict[str, Topic] = {t.name: t for t in TOPICS}
+
+#: JointState topics of the contract, in the order one sample flows through the loop (the order the
+#: offline writer writes a sample's messages in).
+JOINT_TOPICS: tuple[str, ...] = (
+    "reference",
+    "drive/state",
+    "model/state",
+    "model/command",
+    "controller/compensation",
+    "drive/command",
+    "drive/friction",
+)
+
+
+class UnknownMessageTypeError(LookupError):
+    """A message type whose rosidl package is not installed; the message is one line."""
+
+
+def message_class(msgtype: str) -> Any:
+    """The rosidl class of ``pkg/msg/Name`` (imports the package's ``msg`` module, not rclpy).
+
+    Raises:
+        UnknownMessageTypeError: The package or the message is not available in this installation.
+    """
+    pkg, _, name = msgtype.partition("/msg/")
+    try:
+        return getattr(importlib.import_module(f"{pkg}.msg"), name)
+    except (ImportError, AttributeError, ValueError):
+        msg = f"message type {msgtype!r} is not available in this installation"
+        raise UnknownMessageTypeError(msg) from None

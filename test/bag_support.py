@@ -1,6 +1,6 @@
 """Helpers of the bag tests: short offline runs, and bag readers independent of our own.
 
-The independent readers never use :mod:`dc_servo_friction.analysis.bagio`: MCAP files are read with
+The independent readers never use :mod:`dc_servo_friction.bag`: MCAP files are read with
 the ``mcap`` package and decoded with ``mcap_ros2``; sqlite3 files are read with plain ``sqlite3``
 and their CDR is parsed by hand here (:func:`parse_joint_state`), field by field with CDR alignment.
 """
@@ -207,8 +207,7 @@ class RosProbe:
 
     def contract_publishers(self) -> dict[str, Any]:
         """A publisher per contract topic (``clock`` as ``/clock``), data QoS as the nodes use."""
-        from dc_servo_friction.contract import TOPICS
-        from dc_servo_friction.nodes.recorder import message_class
+        from dc_servo_friction.contract import TOPICS, message_class
 
         pubs = {}
         for t in TOPICS:

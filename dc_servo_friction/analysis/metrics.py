@@ -61,6 +61,14 @@ class Metrics:
         return asdict(self)
 
 
+def ratio_vs_none(none_error: float, error: float) -> float:
+    """Improvement of a run over the ``none`` (uncompensated) run: ``none_error / error`` (higher is better).
+
+    Both errors in the same unit (e.g. RMS tracking error [rad]); NaN if ``error`` is not > 0.
+    """
+    return none_error / error if error > 0 else math.nan
+
+
 def _finite(x: np.ndarray) -> np.ndarray:
     arr: np.ndarray = np.asarray(x, float)
     out: np.ndarray = arr[np.isfinite(arr)]

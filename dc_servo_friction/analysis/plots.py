@@ -22,8 +22,8 @@ from typing import Any
 
 import numpy as np
 
-from dc_servo_friction.analysis.bagio import RunData
 from dc_servo_friction.analysis.report import BagReport
+from dc_servo_friction.bag.run_data import RunData
 
 _DPI = 120
 _NONE_COLOR = "tab:red"

@@ -20,7 +20,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from dc_servo_friction.analysis.bagio import BagError, RunData
+from dc_servo_friction.bag.errors import BagError
+from dc_servo_friction.bag.run_data import RunData
 
 #: Default tolerance on |recomputed - recorded| [V].
 DEFAULT_TOLERANCE_V = 1.0e-9
@@ -69,7 +70,7 @@ def replay(run: RunData, tolerance_v: float = DEFAULT_TOLERANCE_V) -> ReplayResu
     """Recompute the commands of a bag and compare them with the recorded ones.
 
     Args:
-        run: Bag read by :func:`~dc_servo_friction.analysis.bagio.read_bag`.
+        run: Bag read by :func:`~dc_servo_friction.bag.align.read_bag`.
         tolerance_v: Largest accepted |Δu| [V].
 
     Raises:

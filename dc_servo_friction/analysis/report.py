@@ -2,7 +2,7 @@
 
 `dc-servo analyze` and `dc-servo run` call :func:`analyze_bags` and print :func:`format_report`.
 Tracking metrics come from :func:`dc_servo_friction.analysis.metrics.compute` on the signals
-aligned by header stamp (:func:`dc_servo_friction.analysis.bagio.read_bag`). Loop timing comes from
+aligned by header stamp (:func:`dc_servo_friction.bag.align.read_bag`). Loop timing comes from
 two independent sources:
 
 * the bag itself: the recorder's receive time of ``drive/state`` gives the achieved sample rate,
@@ -23,8 +23,10 @@ from typing import Any
 
 import numpy as np
 
-from dc_servo_friction.analysis.bagio import RunData, read_bag
-from dc_servo_friction.analysis.metrics import Metrics, compute
+from dc_servo_friction.analysis.metrics import Metrics, compute, ratio_vs_none
+from dc_servo_friction.bag.align import read_bag
+from dc_servo_friction.bag.reader import resolve_bags
+from dc_servo_friction.bag.run_data import RunData
 from dc_servo_friction.core.schema import SPECS
 
 
@@ -126,7 +128,7 @@ class BagReport:
     ratio_max: float = math.nan
 
     def as_dict(self) -> dict[str, Any]:
-        """Plain dict for JSON (NaN kept as NaN; json.dumps writes it as NaN)."""
+        """Plain dict for JSON (NaN kept as NaN; :func:`strict_json` makes it null)."""
         return {
             "bag": self.path,
             "label": self.label,
@@ -286,8 +288,8 @@ def set_baseline(reports: Sequence[BagReport]) -> BagReport | None:
     for r in reports:
         base = next((b for b in nones if b.reference == r.reference), nones[0])
         m, bm = r.metrics, base.metrics
-        r.ratio_rms = bm.rms_error_rad / m.rms_error_rad if m.rms_error_rad > 0 else math.nan
-        r.ratio_max = bm.max_error_rad / m.max_error_rad if m.max_error_rad > 0 else math.nan
+        r.ratio_rms = ratio_vs_none(bm.rms_error_rad, m.rms_error_rad)
+        r.ratio_max = ratio_vs_none(bm.max_error_rad, m.max_error_rad)
     return nones[0]
 
 
@@ -301,7 +303,8 @@ def analyze_bags(
     """Read and analyse bags; ratios against the ``none`` bag are filled in.
 
     Args:
-        paths: Bags (directories or storage files).
+        paths: Bags, storage files, run directories or directories of bags; each is expanded to
+            its bags by :func:`~dc_servo_friction.bag.reader.resolve_bags`.
         allow_truncated: Analyse what an unfinished recording holds instead of refusing it.
         namespace: Namespace of the contract topics (default: the only one present).
         progress: Called with (bag, fraction read).
@@ -310,8 +313,8 @@ def analyze_bags(
         BagError: A bag cannot be read (one-line message).
     """
     runs: list[RunData] = []
-    for path in paths:
-        cb = (lambda f, p=path: progress(p, f)) if progress is not None else None
+    for path in [bag for given in paths for bag in resolve_bags(given)]:
+        cb = (lambda f, p=str(path): progress(p, f)) if progress is not None else None
         runs.append(
             read_bag(
                 path,
@@ -325,6 +328,21 @@ def analyze_bags(
     reports = [analyze_run(run) for run in runs]
     set_baseline(reports)
     return reports, runs
+
+
+def strict_json(value: Any) -> Any:
+    """A copy of plain JSON data with every non-finite float (NaN, +-inf) replaced by None.
+
+    Strict JSON has no NaN or Infinity (``json.dumps`` would write them, strict parsers reject them):
+    a value that is unknown or undefined is written as ``null``.
+    """
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: strict_json(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [strict_json(v) for v in value]
+    return value
 
 
 def _fmt(x: float, spec: str = ".3e") -> str:

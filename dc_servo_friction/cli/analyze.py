@@ -1,6 +1,9 @@
 """`dc-servo analyze BAG [BAG ...]`: metrics, comparison table and plots of recorded runs.
 
-Works on bags of the ROS recorder and of `dc-servo simulate --out` alike. The logic lives in
+Works on bags of the ROS recorder and of `dc-servo simulate --out` alike; each BAG may also be the
+run directory of `dc-servo run --out DIR` or the output directory of `dc-servo simulate --out DIR`
+(every bag in it), as :func:`dc_servo_friction.bag.reader.resolve_bags` finds them. ``--json``
+writes strict JSON: a value that is not a finite number (no baseline, no samples) is ``null``. The logic lives in
 :mod:`dc_servo_friction.analysis.report` and :mod:`dc_servo_friction.analysis.plots` so that
 `dc-servo run` prints the same analysis. Bad input (missing path, not a bag, a bag without the
 contract topics, a truncated bag without ``--allow-truncated``) is one error line and exit 2.
@@ -15,12 +18,23 @@ from pathlib import Path
 
 from dc_servo_friction.cli.common import CliError, Progress
 
+#: Help of the BAG argument of every command that reads a bag.
+BAG_HELP = (
+    "bag directory, its .mcap / .db3 file, or the directory of `dc-servo run --out DIR` (bag in DIR/bag/)"
+    " or of `dc-servo simulate --out DIR`"
+)
+
 
 def add_parser(parser: argparse.ArgumentParser) -> None:
     """Register the options of `dc-servo analyze`."""
-    parser.add_argument("bags", nargs="+", metavar="BAG", help="bag directories (or .mcap / .db3 files)")
+    parser.add_argument("bags", nargs="+", metavar="BAG", help=BAG_HELP + " (every bag in it)")
     parser.add_argument("--plot", metavar="DIR", help="write PNG figures into DIR (created if missing)")
-    parser.add_argument("--json", metavar="FILE", help="write the per-bag metrics and loop statistics to FILE")
+    parser.add_argument(
+        "--json",
+        metavar="FILE",
+        help="write the per-bag metrics and loop statistics to FILE as strict JSON (null where a value is "
+        "not a finite number, e.g. no `none` bag to compare with)",
+    )
     parser.add_argument(
         "--allow-truncated", action="store_true", help="analyse what an unfinished (killed) recording holds"
     )
@@ -42,8 +56,8 @@ def analyze_and_report(
     Raises:
         CliError: A bag cannot be read or an output cannot be written (exit 2).
     """
-    from dc_servo_friction.analysis.bagio import BagError
-    from dc_servo_friction.analysis.report import analyze_bags, format_report
+    from dc_servo_friction.analysis.report import analyze_bags, format_report, strict_json
+    from dc_servo_friction.bag.errors import BagError
 
     bars: dict[str, Progress] = {}
 
@@ -57,9 +71,9 @@ def analyze_and_report(
         raise CliError(str(exc)) from None
     print(format_report(reports))
     if json_file:
-        doc = {"bags": [r.as_dict() for r in reports]}
+        doc = strict_json({"bags": [r.as_dict() for r in reports]})
         try:
-            Path(json_file).write_text(json.dumps(doc, indent=2) + "\n", encoding="utf-8")
+            Path(json_file).write_text(json.dumps(doc, indent=2, allow_nan=False) + "\n", encoding="utf-8")
         except OSError as exc:
             raise CliError(f"{json_file}: cannot write: {exc.strerror or exc}") from None
     if plot_dir:

@@ -15,6 +15,7 @@ import time
 from typing import Any
 
 from dc_servo_friction.cli.common import CliError
+from dc_servo_friction.contract import UnknownMessageTypeError, message_class
 
 
 def to_plain(value: Any) -> Any:
@@ -76,8 +77,6 @@ def run(args: argparse.Namespace) -> int:
     from rclpy.signals import SignalHandlerOptions
     from rclpy.utilities import try_shutdown
 
-    from dc_servo_friction.cli.play import message_class
-
     topic = "/" + args.topic.strip("/")
     stop: list[int] = []
     rclpy.init(args=["dc-servo-echo"], signal_handler_options=SignalHandlerOptions.NO)
@@ -116,7 +115,11 @@ def run(args: argparse.Namespace) -> int:
             if args.once:
                 stop.append(0)
 
-        node.create_subscription(message_class(msgtype), topic, on_message, qos)
+        try:
+            cls = message_class(msgtype)
+        except UnknownMessageTypeError as exc:
+            raise CliError(str(exc)) from None
+        node.create_subscription(cls, topic, on_message, qos)
         while not stop:
             executor.spin_once(timeout_sec=0.05)
         node.destroy_node()

@@ -11,13 +11,14 @@ volatile topic does not keep messages for late joiners). SIGINT or SIGTERM stops
 from __future__ import annotations
 
 import argparse
-import importlib
 import signal
 import sys
 import time
 from typing import Any
 
+from dc_servo_friction.cli.analyze import BAG_HELP
 from dc_servo_friction.cli.common import CliError
+from dc_servo_friction.contract import UnknownMessageTypeError, message_class
 
 #: History depth of every republished topic.
 DEPTH = 1000
@@ -25,16 +26,6 @@ DEPTH = 1000
 
 #: After every publisher has a subscriber (``--wait``), wait this long [s] before the first message.
 MATCH_SETTLE_S = 0.25
-
-
-def message_class(msgtype: str) -> Any:
-    """The rosidl class of ``pkg/msg/Name`` (CliError if its package is not installed)."""
-    pkg, _, name = msgtype.partition("/msg/")
-    try:
-        return getattr(importlib.import_module(f"{pkg}.msg"), name)
-    except (ImportError, AttributeError):
-        msg = f"message type {msgtype!r} is not available in this installation"
-        raise CliError(msg) from None
 
 
 def qos_for(offered: list[dict[str, Any]]) -> Any:
@@ -65,7 +56,7 @@ def _selected(names: list[str], wanted: list[str] | None) -> list[str]:
 
 def add_parser(parser: argparse.ArgumentParser) -> None:
     """Register the options of `dc-servo play`."""
-    parser.add_argument("bag", metavar="BAG", help="bag directory (or .mcap / .db3 file)")
+    parser.add_argument("bag", metavar="BAG", help=BAG_HELP)
     parser.add_argument("--rate", type=float, default=1.0, metavar="X", help="playback speed factor (default 1)")
     parser.add_argument("--loop", action="store_true", help="play again from the start until interrupted")
     parser.add_argument("--topics", nargs="+", metavar="TOPIC", help="only these topics (e.g. drive/state clock)")
@@ -80,7 +71,8 @@ def run(args: argparse.Namespace) -> int:
     """Republish the bag; exit 0 at its end or on SIGINT/SIGTERM, 2 on bad input."""
     import math
 
-    from dc_servo_friction.analysis.bagio import BagError, read_messages
+    from dc_servo_friction.bag.errors import BagError
+    from dc_servo_friction.bag.reader import read_messages
 
     if not (args.rate > 0.0 and math.isfinite(args.rate)):
         raise CliError(f"--rate {args.rate!r}: expected a finite factor > 0")
@@ -95,7 +87,10 @@ def run(args: argparse.Namespace) -> int:
     plan = [(log, topic, data) for log, topic, data in bag.messages if topic in chosen]
     if not plan:
         raise CliError(f"{args.bag}: no messages to play")
-    classes = {n: message_class(bag.topics[n].msgtype) for n in names}
+    try:
+        classes = {n: message_class(bag.topics[n].msgtype) for n in names}
+    except UnknownMessageTypeError as exc:
+        raise CliError(str(exc)) from None
 
     import rclpy
     from rclpy.signals import SignalHandlerOptions

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 
+from dc_servo_friction.cli.analyze import BAG_HELP
 from dc_servo_friction.cli.common import CliError
 
 
@@ -16,7 +17,7 @@ def add_parser(parser: argparse.ArgumentParser) -> None:
     """Register the options of `dc-servo replay`."""
     from dc_servo_friction.analysis.replay import DEFAULT_TOLERANCE_V
 
-    parser.add_argument("bag", metavar="BAG", help="bag directory (or .mcap / .db3 file)")
+    parser.add_argument("bag", metavar="BAG", help=BAG_HELP)
     parser.add_argument(
         "--tolerance",
         type=float,
@@ -32,8 +33,9 @@ def run(args: argparse.Namespace) -> int:
     """Replay the bag; exit 0 within tolerance, 1 otherwise, 2 on bad input."""
     import math
 
-    from dc_servo_friction.analysis.bagio import BagError, read_bag
     from dc_servo_friction.analysis.replay import format_replay, replay
+    from dc_servo_friction.bag.align import read_bag
+    from dc_servo_friction.bag.errors import BagError
 
     if not (args.tolerance >= 0.0 and math.isfinite(args.tolerance)):
         raise CliError(f"--tolerance {args.tolerance!r}: expected a finite value >= 0 V")

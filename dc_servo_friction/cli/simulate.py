@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from dc_servo_friction.analysis.metrics import compute
+from dc_servo_friction.analysis.metrics import compute, ratio_vs_none
 from dc_servo_friction.cli.common import CliError, Progress, add_config_options, config_values
 from dc_servo_friction.core.controller import MODES
 from dc_servo_friction.core.engine import RunResult, simulate
@@ -78,7 +78,8 @@ def _table(rows: list[dict[str, object]]) -> str:
     for r in rows:
         ref = base.get((r["reference"], r["amplitude_rad"]))
         rms = float(r["rms_error_rad"])  # type: ignore[arg-type]
-        ratio = f"{ref / rms:7.1f}x" if ref is not None and rms > 0 else "      -"
+        vs_none = ratio_vs_none(ref, rms) if ref is not None else float("nan")
+        ratio = f"{vs_none:7.1f}x" if np.isfinite(vs_none) else "      -"
         kp = f"{float(r['kp_v_per_rad']):.4g}" + ("*" if r["kp_clamped"] else "")  # type: ignore[arg-type]
         lines.append(
             f"{r['reference']!s:<14} {float(r['amplitude_rad']):>8.0e} {r['mode']!s:<18} {kp:>10} {rms:>12.3e} "  # type: ignore[arg-type]
@@ -128,7 +129,8 @@ def run(args: argparse.Namespace) -> int:
             if not all(bool(np.isfinite(v).all()) for v in result.signals.values()):
                 diverged = True
             if out_dir is not None:
-                from dc_servo_friction.analysis.bagio import BagError, write_result_bag
+                from dc_servo_friction.bag.errors import BagError
+                from dc_servo_friction.bag.writer import write_result_bag
 
                 bag_path = out_dir / name
                 try:

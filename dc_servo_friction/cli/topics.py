@@ -16,7 +16,7 @@ from collections.abc import Callable
 from typing import Any
 
 from dc_servo_friction.cli.common import CliError
-from dc_servo_friction.contract import TOPIC_BY_NAME, TOPICS
+from dc_servo_friction.contract import TOPIC_BY_NAME, TOPICS, UnknownMessageTypeError, message_class
 
 
 def contract_table() -> str:
@@ -54,8 +54,6 @@ def live_topics(duration_s: float) -> list[tuple[str, str, int, float]]:
     from rclpy.signals import SignalHandlerOptions
     from rclpy.utilities import try_shutdown
 
-    from dc_servo_friction.cli.play import message_class
-
     stop: list[int] = []
     rclpy.init(args=["dc-servo-topics"], signal_handler_options=SignalHandlerOptions.NO)
     previous = {s: signal.signal(s, lambda signum, _f: stop.append(signum)) for s in (signal.SIGINT, signal.SIGTERM)}
@@ -82,7 +80,7 @@ def live_topics(duration_s: float) -> list[tuple[str, str, int, float]]:
             box = counts.setdefault(name, [])
             try:
                 cls: Any = message_class(types[0])
-            except CliError:
+            except UnknownMessageTypeError:
                 continue
             node.create_subscription(cls, name, _stamper(box), qos, raw=True)
         end = time.monotonic() + duration_s

@@ -4,7 +4,7 @@
 
 Subscribes to every topic of :data:`dc_servo_friction.contract.TOPICS` (``clock`` as ``/clock``)
 with ``raw=True``; each callback hands the CDR bytes, unchanged, to
-:class:`~dc_servo_friction.analysis.recording.BagRecorder`, whose one writer thread owns the
+:class:`~dc_servo_friction.bag.recording.BagRecorder`, whose one writer thread owns the
 rosbags writer. Connections are created on a topic's first message, with the type definition of
 the Jazzy typestore and the publishers' offered QoS profiles. The log time of each message is the
 wall-clock receive time (also in lock-step runs, so loop timing can be analysed); the header
@@ -40,7 +40,6 @@ appear). SIGINT or SIGTERM closes the bag properly (metadata written) and exits 
 
 from __future__ import annotations
 
-import importlib
 import json
 import sys
 import time
@@ -55,9 +54,10 @@ from rcl_interfaces.msg import (
 from rcl_interfaces.srv import GetParameters, ListParameters
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from dc_servo_friction.analysis.bagio import BagError, custom_data_for, utc_now_iso
-from dc_servo_friction.analysis.recording import DEFAULT_FLUSH_PERIOD_S, DEFAULT_QUEUE_SIZE, BagRecorder
-from dc_servo_friction.contract import TOPICS
+from dc_servo_friction.bag.errors import BagError
+from dc_servo_friction.bag.metadata import custom_data_for, utc_now_iso
+from dc_servo_friction.bag.recording import DEFAULT_FLUSH_PERIOD_S, DEFAULT_QUEUE_SIZE, BagRecorder
+from dc_servo_friction.contract import TOPICS, message_class
 from dc_servo_friction.core.names import STORAGES
 from dc_servo_friction.core.schema import ConfigError
 from dc_servo_friction.nodes.common import ServoNode, StopFlag, data_qos, plain, run_node, spin_batch
@@ -92,12 +92,6 @@ def to_rosbags_qos(profile: QoSProfile) -> Any:
         _qos_time(profile.liveliness_lease_duration),
         bool(profile.avoid_ros_namespace_conventions),
     )
-
-
-def message_class(msgtype: str) -> Any:
-    """The rosidl class of ``pkg/msg/Name``."""
-    pkg, _, name = msgtype.split("/")
-    return getattr(importlib.import_module(f"{pkg}.msg"), name)
 
 
 def _descriptor(kind: int, text: str, **extra: Any) -> ParameterDescriptor:

@@ -1,4 +1,4 @@
-"""Bag writer and reader (analysis/bagio.py): layout, metadata, exact stamps, independent readers, bad input."""
+"""Bag writer and reader (dc_servo_friction.bag): layout, metadata, exact stamps, independent readers, bad input."""
 
 from __future__ import annotations
 
@@ -13,16 +13,12 @@ import yaml
 from bag_support import mcap_records, parse_joint_state, short_run, sqlite_records, storage_file
 
 from dc_servo_friction import __version__
-from dc_servo_friction.analysis.bagio import (
-    JOINT_TOPICS,
-    SIDECAR,
-    BagError,
-    JointStateCodec,
-    joint_state,
-    read_bag,
-    typestore,
-    write_result_bag,
-)
+from dc_servo_friction.bag.align import read_bag
+from dc_servo_friction.bag.codec import JointStateCodec, joint_state, typestore
+from dc_servo_friction.bag.errors import BagError
+from dc_servo_friction.bag.metadata import SIDECAR
+from dc_servo_friction.bag.writer import write_result_bag
+from dc_servo_friction.contract import JOINT_TOPICS
 from dc_servo_friction.core.engine import RunResult
 from dc_servo_friction.core.timing import stamp_ns
 

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from bag_support import mcap_records, short_run, storage_file
 
-from dc_servo_friction.analysis.bagio import write_result_bag
+from dc_servo_friction.bag.writer import write_result_bag
 from dc_servo_friction.cli.main import main
 
 

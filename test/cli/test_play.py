@@ -6,7 +6,8 @@ from pathlib import Path
 
 from bag_support import RosProbe, fresh_domain, short_run, start_process, stop_process
 
-from dc_servo_friction.analysis.bagio import read_bag, write_result_bag
+from dc_servo_friction.bag.align import read_bag
+from dc_servo_friction.bag.writer import write_result_bag
 
 
 def test_play_republishes_the_bag_and_stops_on_sigint(tmp_path: Path) -> None:

@@ -8,8 +8,10 @@ import numpy as np
 import pytest
 from bag_support import short_run
 
-from dc_servo_friction.analysis.bagio import JointStateCodec, read_bag, typestore, write_result_bag
 from dc_servo_friction.analysis.replay import replay
+from dc_servo_friction.bag.align import read_bag
+from dc_servo_friction.bag.codec import JointStateCodec, typestore
+from dc_servo_friction.bag.writer import write_result_bag
 from dc_servo_friction.cli.main import main
 from dc_servo_friction.core.controller import MODES
 

@@ -16,7 +16,7 @@ pytest.importorskip("rclpy")
 
 from nodes_support import fresh_domain
 
-from dc_servo_friction.analysis.bagio import read_bag
+from dc_servo_friction.bag.align import read_bag
 from dc_servo_friction.contract import DRIVE_STARTED
 from dc_servo_friction.rosenv import ros_env
 

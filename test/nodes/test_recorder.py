@@ -29,7 +29,8 @@ from bag_support import (
     synthetic_value,
 )
 
-from dc_servo_friction.analysis.bagio import JOINT_TOPICS, read_bag
+from dc_servo_friction.bag.align import read_bag
+from dc_servo_friction.contract import JOINT_TOPICS
 
 RECORDER = "dc_servo_friction.nodes.recorder"
 SAMPLES = 400

@@ -15,8 +15,10 @@ from pathlib import Path
 
 import pytest
 
-from dc_servo_friction.analysis.bagio import BagError, JointStateCodec, read_bag
-from dc_servo_friction.analysis.recording import BagRecorder
+from dc_servo_friction.bag.align import read_bag
+from dc_servo_friction.bag.codec import JointStateCodec
+from dc_servo_friction.bag.errors import BagError
+from dc_servo_friction.bag.recording import BagRecorder
 
 JS = "sensor_msgs/msg/JointState"
 

@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 from rosbags.typesys import Stores, get_typestore
 
-from dc_servo_friction.analysis.bagio import read_bag
-from dc_servo_friction.analysis.recording import BagRecorder, GapCounter
+from dc_servo_friction.bag.align import read_bag
+from dc_servo_friction.bag.recording import BagRecorder, GapCounter
 
 TS = get_typestore(Stores.ROS2_JAZZY)
 PERIOD_NS = 1_000_000

@@ -8,7 +8,7 @@ Durability: every ``flush_period_s`` the writer thread closes the pending MCAP c
 the file to the operating system (sqlite3: commits). A SIGKILLed recorder therefore loses at most
 the messages received during the last ``flush_period_s`` plus those still waiting in the queue;
 the bag then has no ``metadata.yaml`` and no MCAP summary, and
-:func:`~dc_servo_friction.analysis.bagio.read_bag` with ``allow_truncated=True`` (``dc-servo analyze
+:func:`~dc_servo_friction.bag.align.read_bag` with ``allow_truncated=True`` (``dc-servo analyze
 --allow-truncated``) reads everything before the cut (the ``mcap`` package's non-seeking reader reads
 it as well, until it reaches the cut).
 
@@ -35,14 +35,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from dc_servo_friction.analysis.bagio import (
-    BagError,
-    add_contract_connection,
-    check_output_path,
-    flush_writer,
-    open_writer,
-    write_sidecar,
-)
+from dc_servo_friction.bag.errors import BagError
+from dc_servo_friction.bag.metadata import write_sidecar
+from dc_servo_friction.bag.writer import add_contract_connection, check_output_path, flush_writer, open_writer
 
 if TYPE_CHECKING:
     from rosbags.interfaces import Connection, Qos
