@@ -143,3 +143,30 @@ def test_truncated_bag_is_analysed_with_allow_truncated(bags: dict[str, Path], t
     assert main(["analyze", str(cut), "--allow-truncated", "--quiet"]) == 0
     captured = capsys.readouterr()
     assert "[TRUNCATED]" in captured.out and "truncated" in captured.err
+
+
+def _strict_loads(text: str) -> object:
+    def refuse(constant: str) -> object:
+        raise ValueError(f"non-standard JSON constant {constant}")
+
+    return json.loads(text, parse_constant=refuse)
+
+
+def test_json_is_strict_null_where_no_finite_value(bags: dict[str, Path], tmp_path: Path, capsys) -> None:
+    out = tmp_path / "one.json"
+    # One bag without a `none` baseline: the improvement ratios are undefined.
+    assert main(["analyze", str(bags["inverse_model"]), "--json", str(out), "--quiet"]) == 0
+    capsys.readouterr()
+    text = out.read_text()
+    with pytest.raises(ValueError, match="non-standard JSON constant NaN"):
+        _strict_loads('{"a": NaN}')  # the strict parser does refuse what json.dumps writes by default
+    (row,) = _strict_loads(text)["bags"]  # type: ignore[index]
+    assert row["improvement_rms_vs_none"] is None and row["improvement_max_vs_none"] is None
+    assert row["rms_error_rad"] > 0 and row["samples"] == 1001
+
+
+def test_help_says_json_is_strict(capsys) -> None:
+    with pytest.raises(SystemExit):
+        main(["analyze", "--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    assert "strict JSON" in text and "null" in text
