@@ -32,10 +32,10 @@ from typing import Any
 import yaml
 
 from dc_servo_friction.cli.common import add_set_option, set_overrides
-from dc_servo_friction.cli.run import STOP_ORDER, add_rt_priority, node_command, params_document, recorder_available
 from dc_servo_friction.contract import timing_report_in
 from dc_servo_friction.rosenv import pick_domain_id, ros_env
-from dc_servo_friction.shutdown import stop_in_order
+from dc_servo_friction.system.plan import STOP_ORDER, add_rt_priority, node_command, params_document
+from dc_servo_friction.system.stop import stop_in_order
 
 CLK_TCK = os.sysconf("SC_CLK_TCK")
 
@@ -113,7 +113,7 @@ def run_system(  # noqa: PLR0917 - the benchmark's few knobs
     for n, p in procs.items():
         if p.poll() is None:
             stats[n] = {**stats.get(n, {}), **_proc_stats(p.pid)}
-    # One at a time, the recorder last, as `dc-servo run` stops them (dc_servo_friction.shutdown).
+    # One at a time, the recorder last, as `dc-servo run` stops them (dc_servo_friction.system.stop).
     stop_in_order([procs[n] for n in STOP_ORDER if n in procs], grace_s=20.0)
     for p in procs.values():
         p.wait()
@@ -246,7 +246,7 @@ def main() -> int:
     overrides = set_overrides(parser, args)
     if args.quick:
         args.duration, args.lockstep_duration = 10.0, 5.0
-    recorder = not args.no_recorder and recorder_available()
+    recorder = not args.no_recorder
     results = []
     with tempfile.TemporaryDirectory(prefix="bench_ros_") as tmpdir:
         tmp = Path(tmpdir)

@@ -10,7 +10,7 @@ busy loops beside them (default 1). Once the drive reports that its loop runs ("
 most START_S after the spawn), ``--run-s`` seconds (default RUN_S) of running at 1 kHz, then
 SIGINT: ``--order together`` to all five at the same instant, as a launch's Ctrl-C does;
 ``--order sequential`` one at a time in STOP_ORDER, as `dc-servo run` does
-(:mod:`dc_servo_friction.shutdown` says why). A round whose drive never started is reported as
+(:mod:`dc_servo_friction.system.stop` says why). A round whose drive never started is reported as
 such and counts as a failure: it would test the shutdown of waiting nodes only. Reported per
 node: exit code and seconds from its SIGINT to its exit; per round: the drive's samples. A node
 still alive HANG_S after its SIGINT is a hang: if gdb is installed its thread stacks are saved
@@ -37,10 +37,10 @@ from typing import Any
 import yaml
 
 from dc_servo_friction.cli.common import add_set_option, set_overrides
-from dc_servo_friction.cli.run import NODES, STOP_ORDER, add_rt_priority, node_command, params_document
 from dc_servo_friction.contract import DRIVE_STARTED, timing_report_in
 from dc_servo_friction.rosenv import pick_domain_id, ros_env
-from dc_servo_friction.shutdown import SETTLE_S
+from dc_servo_friction.system.plan import NODES, STOP_ORDER, add_rt_priority, node_command, params_document
+from dc_servo_friction.system.stop import SETTLE_S
 
 RUN_S = 6.0
 START_S = 60.0

@@ -177,7 +177,7 @@ def stop_section(python: str, rounds: int, rt_priority: int) -> str:
         "## 5. Shutdown under load\n",
         f"{rounds} rounds per row of the five nodes in real time at 1 kHz (SCHED_FIFO {rt_priority}) with a busy "
         "loop on the other core, 6 s after the drive's loop started; then SIGINT one at a time as `dc-servo run` "
-        "does, or to all five at once as a launch's Ctrl-C does (see `dc_servo_friction/shutdown.py` for why "
+        "does, or to all five at once as a launch's Ctrl-C does (see `dc_servo_friction/system/stop.py` for why "
         "the order matters).\n",
         "| SIGINT | command | node exits | SIGINT to exit, median / max [s] | result |",
         "|---|---|---|---|---|",

@@ -6,8 +6,8 @@
 # "/**" holds every key of the one schema (dc_servo_friction/core/schema.py; `dc-servo params`
 # lists units, ranges and descriptions); every node declares all of them. The per-node sections
 # repeat the node-only timing.* parameters that matter to that node (same defaults).
-# Regenerate: python -c "from dc_servo_friction.cli.run import write_default_config as w; w()"
-# test/test_nodes_config.py checks that this file equals the schema's defaults.
+# Regenerate: python -c "from dc_servo_friction.system.plan import write_default_config as w; w()"
+# test/nodes/test_nodes_config.py checks that this file equals the schema's defaults.
 /**:
   ros__parameters:
     drive:

@@ -6,11 +6,16 @@ DDS traffic never leaves loopback: ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``, 
 
 from __future__ import annotations
 
+import itertools
 import os
 from collections.abc import Mapping
 
 #: Domain ids we choose from (Fast DDS ports stay valid up to 232; 0 is the shared default).
 DOMAIN_RANGE = range(1, 101)
+#: Domain ids of private systems (:func:`private_domain_id`): apart from :data:`DOMAIN_RANGE`, so a
+#: private system never shares the domain a run or a test session picked with :func:`pick_domain_id`.
+PRIVATE_DOMAIN_RANGE = range(101, 231)
+_PRIVATE = itertools.count()
 #: Set by a supervisor (`dc-servo run`) to its PID in its nodes' environment: a node whose parent
 #: is that process asks the kernel for SIGTERM when the parent dies (nodes run in a process group
 #: of their own there, out of reach of the terminal's Ctrl-C).
@@ -21,6 +26,16 @@ def pick_domain_id(salt: int = 0) -> int:
     """Return a domain id derived from this process id (and ``salt``), in :data:`DOMAIN_RANGE`."""
     span = len(DOMAIN_RANGE)
     return DOMAIN_RANGE.start + (os.getpid() * 7 + salt) % span
+
+
+def private_domain_id() -> int:
+    """Return a domain id in :data:`PRIVATE_DOMAIN_RANGE`, a different one at each call of this process.
+
+    The first is derived from the process id (other processes start elsewhere); the ids repeat
+    only after every one of the range has been handed out.
+    """
+    span = len(PRIVATE_DOMAIN_RANGE)
+    return PRIVATE_DOMAIN_RANGE.start + (os.getpid() * 13 + next(_PRIVATE)) % span
 
 
 def ros_env(

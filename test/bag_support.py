@@ -7,23 +7,17 @@ and their CDR is parsed by hand here (:func:`parse_joint_state`), field by field
 
 from __future__ import annotations
 
-import itertools
-import os
 import sqlite3
 import struct
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from dc_servo_friction.core.engine import RunResult, simulate
 from dc_servo_friction.core.params import Config
-
-_DOMAINS = itertools.count()
-
-
-def fresh_domain() -> int:
-    """A ROS domain id for one test (1..100, distinct within this pytest process)."""
-    return 1 + (os.getpid() * 7 + 53 + next(_DOMAINS)) % 100
+from dc_servo_friction.rosenv import ros_env
+from dc_servo_friction.system.process import NodeProcess
 
 
 def short_run(mode: str = "inverse_model", duration_s: float = 0.5, **values: Any) -> RunResult:
@@ -145,108 +139,20 @@ def storage_file(bag: Path) -> Path:
 
 
 # ---------------------------------------------------------------------------------------------
-# ROS helpers: a recorder process and an in-test publisher with its own rclpy Context
+# ROS helpers: a process of the package on a test's domain (the probe is dc_servo_friction.system.Probe)
 
 
-def start_process(args: list[str], domain: int, log_dir: Path, name: str) -> Any:
-    """Start ``python -m <args>`` on ``domain`` (loopback only); stdout/stderr into ``log_dir``."""
-    import subprocess
-    import sys
-
-    from dc_servo_friction.rosenv import ros_env
-
+def start_process(args: list[str], domain: int, log_dir: Path, name: str) -> NodeProcess:
+    """Start ``python -m <args>`` on ``domain`` (loopback only); stdout/stderr into ``log_dir/<name>.out|.err``."""
     env = ros_env(domain_id=domain, force_localhost=True)
     env["PYTHONUNBUFFERED"] = "1"
-    out = (log_dir / f"{name}.out").open("wb")
-    err = (log_dir / f"{name}.err").open("wb")
-    return subprocess.Popen([sys.executable, "-m", *args], env=env, stdin=subprocess.DEVNULL, stdout=out, stderr=err)
+    cmd = [sys.executable, "-m", *args]
+    return NodeProcess(name, cmd, env, log_dir / f"{name}.out", err_log=log_dir / f"{name}.err")
 
 
-def stop_process(proc: Any, timeout: float = 20.0) -> int:
-    """SIGINT, then wait; SIGKILL on timeout (the test then fails on the code -9)."""
-    import signal
-    import subprocess
-
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGINT)
-    try:
-        return int(proc.wait(timeout=timeout))
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        proc.wait(timeout=5.0)
-        return -9
-
-
-class RosProbe:
-    """An in-test node in its own Context: publishes synthetic contract messages, records topics."""
-
-    def __init__(self, domain: int, name: str = "probe") -> None:
-        """Create the node in a new Context on ``domain``."""
-        import rclpy
-        from rclpy.context import Context
-        from rclpy.executors import SingleThreadedExecutor
-
-        os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-        self.context = Context()
-        rclpy.init(context=self.context, domain_id=domain)
-        self.node = rclpy.create_node(name, context=self.context)
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
-        self.received: dict[str, list[Any]] = {}
-
-    @staticmethod
-    def qos(depth: int = 1000) -> Any:
-        from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-
-        return QoSProfile(
-            history=HistoryPolicy.KEEP_LAST,
-            depth=depth,
-            reliability=ReliabilityPolicy.RELIABLE,
-            durability=DurabilityPolicy.VOLATILE,
-        )
-
-    def contract_publishers(self) -> dict[str, Any]:
-        """A publisher per contract topic (``clock`` as ``/clock``), data QoS as the nodes use."""
-        from dc_servo_friction.contract import TOPICS
-        from dc_servo_friction.nodes.recorder import message_class
-
-        pubs = {}
-        for t in TOPICS:
-            name = "/clock" if t.name == "clock" else t.name
-            depth = 100 if t.name == "diagnostics" else 1000
-            pubs[t.name] = self.node.create_publisher(message_class(t.type), name, self.qos(depth))
-        return pubs
-
-    def subscribe(self, topic: str, msg_type: Any, depth: int = 1000) -> list[Any]:
-        box: list[Any] = self.received.setdefault(topic, [])
-        self.node.create_subscription(msg_type, topic, box.append, self.qos(depth))
-        return box
-
-    def wait_for(self, predicate: Any, timeout: float, what: str) -> None:
-        import time
-
-        end = time.monotonic() + timeout
-        while not predicate():
-            if time.monotonic() > end:
-                msg = f"timed out after {timeout:g} s waiting for {what}"
-                raise AssertionError(msg)
-            self.executor.spin_once(timeout_sec=0.02)
-
-    def close(self) -> None:
-        self.executor.shutdown(timeout_sec=1.0)
-        self.node.destroy_node()
-        self.context.try_shutdown()
-
-
-def joint_state_msg(stamp_ns: int, position: float, velocity: float, effort: float) -> Any:
-    """A rosidl JointState (one joint, ``motor``)."""
-    from sensor_msgs.msg import JointState
-
-    m = JointState()
-    m.header.stamp.sec, m.header.stamp.nanosec = divmod(stamp_ns, 1_000_000_000)
-    m.name = ["motor"]
-    m.position, m.velocity, m.effort = [position], [velocity], [effort]
-    return m
+def stop_process(proc: NodeProcess, timeout: float = 20.0) -> int:
+    """SIGINT, then wait; SIGKILL on timeout (the test then fails on the code)."""
+    return proc.stop(timeout=timeout)
 
 
 def synthetic_value(topic_index: int, k: int) -> tuple[float, float, float]:

@@ -80,9 +80,6 @@ def config_values(args: argparse.Namespace) -> dict[str, Value]:
     return values
 
 
-def load_config(args: argparse.Namespace) -> Config:
-    """Return the validated Config for the options."""
-    return Config.from_values(config_values(args))
 
 
 class Progress:

@@ -479,6 +479,18 @@ def flatten(tree: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
     return flat
 
 
+def nest(values: Mapping[str, Any]) -> dict[str, Any]:
+    """Dotted keys to nested mappings (``{'drive.R_A': 2}`` -> ``{'drive': {'R_A': 2}}``): :func:`flatten` undone."""
+    tree: dict[str, Any] = {}
+    for key, value in values.items():
+        node = tree
+        *groups, leaf = key.split(".")
+        for g in groups:
+            node = node.setdefault(g, {})
+        node[leaf] = value
+    return tree
+
+
 def _extract_ros_parameters(data: Mapping[str, Any], node_name: str | None) -> dict[str, Any]:
     """Merge ``/**`` and per-node ``ros__parameters`` sections of a ROS parameter file."""
     merged: dict[str, Any] = {}

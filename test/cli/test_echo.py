@@ -5,9 +5,12 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-from bag_support import RosProbe, fresh_domain, joint_state_msg, start_process
+from bag_support import start_process
 
 from dc_servo_friction.cli.echo import format_message
+from dc_servo_friction.rosenv import private_domain_id as fresh_domain
+from dc_servo_friction.system import Probe as RosProbe
+from dc_servo_friction.system import joint_state_msg
 
 EXPECTED = """header:
   stamp:

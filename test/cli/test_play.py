@@ -4,9 +4,11 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from bag_support import RosProbe, fresh_domain, short_run, start_process, stop_process
+from bag_support import short_run, start_process, stop_process
 
 from dc_servo_friction.analysis.bagio import read_bag, write_result_bag
+from dc_servo_friction.rosenv import private_domain_id as fresh_domain
+from dc_servo_friction.system import Probe as RosProbe
 
 
 def test_play_republishes_the_bag_and_stops_on_sigint(tmp_path: Path) -> None:

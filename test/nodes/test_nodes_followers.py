@@ -22,8 +22,11 @@ import pytest
 
 pytest.importorskip("rclpy")
 
-from nodes_support import Cluster, Probe, fresh_domain, no_traceback, stamps_ns
+from nodes_support import Cluster, no_traceback
 from sensor_msgs.msg import JointState
+
+from dc_servo_friction.rosenv import private_domain_id as fresh_domain
+from dc_servo_friction.system import Probe, stamps_ns
 
 RATE_HZ = 250.0
 DT_NS = round(1e9 / RATE_HZ)

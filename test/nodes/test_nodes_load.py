@@ -22,8 +22,11 @@ import pytest
 
 pytest.importorskip("rclpy")
 
-from nodes_support import Cluster, Probe, fresh_domain, no_traceback
+from nodes_support import Cluster, no_traceback
 from sensor_msgs.msg import JointState
+
+from dc_servo_friction.rosenv import private_domain_id as fresh_domain
+from dc_servo_friction.system import Probe
 
 DURATION_S = 3.0
 AMPLITUDE_RAD = 1.0e-2

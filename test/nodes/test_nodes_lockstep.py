@@ -9,11 +9,13 @@ import pytest
 
 pytest.importorskip("rclpy")
 
-from nodes_support import Cluster, Probe, fresh_domain, no_traceback, stamps_ns
+from nodes_support import Cluster, no_traceback
 from sensor_msgs.msg import JointState
 
 from dc_servo_friction.core.engine import simulate
 from dc_servo_friction.core.params import Config
+from dc_servo_friction.rosenv import private_domain_id as fresh_domain
+from dc_servo_friction.system import Probe, stamps_ns
 
 DURATION_S = 0.5
 

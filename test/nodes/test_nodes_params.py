@@ -11,11 +11,13 @@ import pytest
 
 pytest.importorskip("rclpy")
 
-from nodes_support import Cluster, Probe, fresh_domain, no_traceback, wait_until
+from nodes_support import Cluster, no_traceback, wait_until
 from rcl_interfaces.msg import ParameterType
 from rclpy.parameter import Parameter
 
 from dc_servo_friction.core.schema import SCHEMA
+from dc_servo_friction.rosenv import private_domain_id as fresh_domain
+from dc_servo_friction.system import Probe
 
 
 @pytest.mark.parametrize(

@@ -28,10 +28,12 @@ import pytest
 pytest.importorskip("rclpy")
 
 from diagnostic_msgs.msg import DiagnosticArray
-from nodes_support import Cluster, Probe, fresh_domain, no_traceback, stamps_ns
+from nodes_support import Cluster, no_traceback
 from sensor_msgs.msg import JointState
 
 from dc_servo_friction.core.controller import FALLBACK_TAU_S
+from dc_servo_friction.rosenv import private_domain_id as fresh_domain
+from dc_servo_friction.system import Probe, stamps_ns
 
 DURATION_S = 2.0
 #: 250 Hz rather than 1 kHz: the in-test probe (Python, one thread) records seven topics and must

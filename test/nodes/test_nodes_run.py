@@ -14,10 +14,9 @@ import pytest
 
 pytest.importorskip("rclpy")
 
-from nodes_support import fresh_domain
-
 from dc_servo_friction.analysis.bagio import read_bag
 from dc_servo_friction.contract import DRIVE_STARTED
+from dc_servo_friction.rosenv import private_domain_id as fresh_domain
 from dc_servo_friction.rosenv import ros_env
 
 

@@ -14,8 +14,9 @@ import pytest
 
 pytest.importorskip("rclpy")
 
-from nodes_support import NODE_EXES, fresh_domain, no_traceback, wait_until
+from nodes_support import NODE_EXES, no_traceback, wait_until
 
+from dc_servo_friction.rosenv import private_domain_id as fresh_domain
 from dc_servo_friction.rosenv import ros_env
 
 CONFIG = Path(__file__).resolve().parents[2] / "config" / "dc_servo.yaml"
@@ -60,7 +61,7 @@ def _env() -> dict[str, str]:
 
 
 def test_venv_executables_start_and_stop_on_sigint(tmp_path: Path) -> None:
-    from nodes_support import node_command
+    from dc_servo_friction.system.plan import node_command
 
     _start_all_and_sigint({exe: node_command(exe) for exe in EXES}, _env(), tmp_path)
 

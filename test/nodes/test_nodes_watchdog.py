@@ -16,8 +16,8 @@ import pytest
 
 pytest.importorskip("rclpy")
 
-from dc_servo_friction.cli.run import STOP_GRACE_S
 from dc_servo_friction.core.schema import SPECS
+from dc_servo_friction.system.plan import STOP_GRACE_S
 
 STUCK_AFTER_SIGINT = """
 import ctypes, os, signal, sys

@@ -17,19 +17,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from bag_support import (
-    RosProbe,
-    fresh_domain,
-    joint_state_msg,
-    mcap_records,
-    sqlite_records,
-    start_process,
-    stop_process,
-    storage_file,
-    synthetic_value,
-)
+from bag_support import mcap_records, sqlite_records, start_process, stop_process, storage_file, synthetic_value
 
 from dc_servo_friction.analysis.bagio import JOINT_TOPICS, read_bag
+from dc_servo_friction.rosenv import private_domain_id as fresh_domain
+from dc_servo_friction.system import Probe as RosProbe
+from dc_servo_friction.system import joint_state_msg
 
 RECORDER = "dc_servo_friction.nodes.recorder"
 SAMPLES = 400

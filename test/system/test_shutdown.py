@@ -1,4 +1,4 @@
-"""Stopping nodes one at a time (dc_servo_friction.shutdown): order, and SIGINT -> SIGTERM -> SIGKILL escalation."""
+"""Stopping nodes one at a time (dc_servo_friction.system.stop): order, and SIGINT -> SIGTERM -> SIGKILL escalation."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import signal
 
 import pytest
 
-from dc_servo_friction import shutdown
+from dc_servo_friction.system import stop as shutdown
 
 
 class FakeProc:

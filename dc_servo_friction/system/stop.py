@@ -1,4 +1,4 @@
-"""Stop node processes one at a time, each only after the previous one has exited.
+"""Stopping node processes: one at a time, each only after the previous one has exited.
 
 Why not all at once: ROS 2 Jazzy's Fast DDS (2.14) can livelock when a participant is destroyed
 while a discovery callback runs. ``rmw_fastrtps`` destroys the participant with
