@@ -11,7 +11,7 @@
 * :mod:`~dc_servo_friction.system.pytest_plugin`: pytest fixtures ``servo_system`` and ``servo_probe``.
 
 Importing this package does not import rclpy; a :class:`Probe` does when it is created. See
-docs/system.md and docs/examples/.
+docs/examples/README.md and docs/examples/test_servo_system.py.
 """
 
 from __future__ import annotations
