@@ -77,7 +77,7 @@ def run_system(  # noqa: PLR0917 - the benchmark's few knobs
     }
     per_node: dict[str, dict[str, Any]] = {"drive": {"timing.drive_state_subscribers": 4 if recorder else 3}}
     if recorder:
-        per_node["recorder"] = {"output": str(tmp / f"bag-{mode}"), "storage": "mcap"}
+        per_node["recorder"] = {"recorder.output": str(tmp / f"bag-{mode}"), "recorder.storage": "mcap"}
     if mode == "realtime":  # lock-step with priority would only outrun the recorder (README, "Performance")
         add_rt_priority(per_node, rt_priority)
     params = tmp / f"params-{mode}.yaml"

@@ -62,7 +62,7 @@ def one_round(  # noqa: PLR0917 - the benchmark's few knobs
     values = {**overrides, "timing.mode": "realtime", "reference.duration": 60.0, "timing.wait_subscribers": 1}
     per_node: dict[str, dict[str, Any]] = {
         "drive": {"timing.drive_state_subscribers": 4},
-        "recorder": {"output": str(tmp / f"bag{i}"), "storage": "mcap"},
+        "recorder": {"recorder.output": str(tmp / f"bag{i}"), "recorder.storage": "mcap"},
     }
     add_rt_priority(per_node, rt_priority)
     params = tmp / f"params{i}.yaml"

@@ -4,8 +4,8 @@
 #   dc-servo simulate --config config/dc_servo.yaml     (dc-servo run --config ... as well)
 #
 # "/**" holds every key of the one schema (dc_servo_friction/core/schema.py; `dc-servo params`
-# lists units, ranges and descriptions); every node declares all of them. The per-node sections
-# repeat the node-only timing.* parameters that matter to that node (same defaults).
+# lists units, ranges and descriptions); each node declares only the keys it uses (NODE_KEYS there).
+# The per-node sections repeat the node-only parameters (timing.*, recorder.*) only that node uses.
 # Regenerate: python -c "from dc_servo_friction.cli.run import write_default_config as w; w()"
 # test/test_nodes_config.py checks that this file equals the schema's defaults.
 /**:
@@ -83,11 +83,17 @@
       stop_timeout: 4.0
       settle: 0.2
       exit_when_done: true
+    recorder:
+      output: ''
+      storage: mcap
+      flush_period: 0.1
+      queue_size: 200000
+      discovery_period: 1.0
 drive:
   ros__parameters:
     timing:
-      drive_state_subscribers: 1
       command_timeout: 0.05
+      drive_state_subscribers: 1
       busy_wait: 5.0e-05
       clock_divider: 10
       multiple_publishers: safe_state
@@ -100,9 +106,15 @@ model:
   ros__parameters:
     timing:
       model_lead: 2
-      phase: 0.5
 reference:
   ros__parameters:
     timing:
       exit_when_done: true
-      phase: 0.5
+recorder:
+  ros__parameters:
+    recorder:
+      output: ''
+      storage: mcap
+      flush_period: 0.1
+      queue_size: 200000
+      discovery_period: 1.0

@@ -8,11 +8,14 @@ second axis.
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import dataclass
 from typing import Any
 
 #: The one joint every JointState of the contract names.
 JOINT_NAME = "motor"
+#: The value fields of a contract JointState, in order; drive/state and model/state carry all three.
+JOINT_STATE_FIELDS: tuple[str, ...] = ("position", "velocity", "effort")
 
 #: Start of the line with a node's timing report (JSON) that every node prints at shutdown.
 TIMING_JSON = "TIMING_JSON "
@@ -20,11 +23,36 @@ TIMING_JSON = "TIMING_JSON "
 DRIVE_STARTED = "peers up: starting"
 
 
+def _finite(value: Any) -> Any:
+    """``value`` with every non-finite float (NaN, infinity) replaced by None, recursively."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {str(k): _finite(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_finite(v) for v in value]
+    return value
+
+
+def timing_report_line(report: dict[str, Any]) -> str:
+    """The :data:`TIMING_JSON` line of a timing report: strict JSON, a non-finite number written as null."""
+    return TIMING_JSON + json.dumps(_finite(report), sort_keys=True, default=str, allow_nan=False)
+
+
+def _no_constant(name: str) -> Any:
+    msg = f"{name} is not JSON"
+    raise ValueError(msg)
+
+
 def timing_report_in(text: str) -> dict[str, Any] | None:
-    """The timing report a node printed at shutdown (its :data:`TIMING_JSON` line), None if absent."""
+    """The timing report a node printed at shutdown (its :data:`TIMING_JSON` line), None if absent.
+
+    Raises:
+        ValueError: The line is not strict JSON (``NaN``, ``Infinity``).
+    """
     for line in text.splitlines():
         if line.startswith(TIMING_JSON):
-            return dict(json.loads(line.removeprefix(TIMING_JSON)))
+            return dict(json.loads(line.removeprefix(TIMING_JSON), parse_constant=_no_constant))
     return None
 
 

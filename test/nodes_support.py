@@ -156,7 +156,7 @@ class Probe:
 
     def record(self, topic: str, msg_type: Any, qos: Any = None) -> list[Any]:
         """Subscribe to ``topic`` and keep every message (list returned, filled while spinning)."""
-        from dc_servo_friction.nodes.common import data_qos
+        from dc_servo_friction.nodes.messages import data_qos
 
         box: list[Any] = self.messages.setdefault(topic, [])
         times = self.arrivals.setdefault(topic, [])
@@ -182,7 +182,7 @@ class Probe:
 
     def publisher(self, topic: str, msg_type: Any) -> Any:
         """A publisher with the data QoS."""
-        from dc_servo_friction.nodes.common import data_qos
+        from dc_servo_friction.nodes.messages import data_qos
 
         return self.node.create_publisher(msg_type, topic, data_qos())
 

@@ -41,7 +41,7 @@ from dc_servo_friction.contract import TIMING_JSON
 from dc_servo_friction.core.names import STORAGES, TIMING_MODES
 from dc_servo_friction.core.params import Config
 from dc_servo_friction.core.reference import duration_s
-from dc_servo_friction.core.schema import SCHEMA, Value, validate_value
+from dc_servo_friction.core.schema import NODE_KEYS, SCHEMA, Value, node_only_keys, validate_value
 from dc_servo_friction.rosenv import SUPERVISOR_ENV, ros_env
 from dc_servo_friction.shutdown import stop_in_order
 
@@ -55,8 +55,8 @@ STOP_ORDER: tuple[str, ...] = ("drive", "controller", "model", "reference", "rec
 STOP_GRACE_S = 5.0
 RECORDER_GRACE_S = 15.0
 #: Parameter names of the recorder node (see dc_servo_friction/nodes/recorder.py).
-RECORDER_OUTPUT_PARAM = "output"
-RECORDER_STORAGE_PARAM = "storage"
+RECORDER_OUTPUT_PARAM = "recorder.output"
+RECORDER_STORAGE_PARAM = "recorder.storage"
 
 
 #: The nodes on the loop's critical path (drive -> controller -> drive).
@@ -146,29 +146,21 @@ def nest(values: Mapping[str, Any]) -> dict[str, Any]:
 
 
 def params_document(values: Mapping[str, Value], per_node: Mapping[str, Mapping[str, Any]]) -> dict[str, Any]:
-    """A ROS params-file document: every schema value under ``/**``, node-only ones per node."""
+    """A ROS params-file document: every schema value under ``/**``, node-only ones per node.
+
+    Each node's section holds the node-only keys only it declares
+    (:func:`~dc_servo_friction.core.schema.node_only_keys`), then ``per_node``'s entries.
+    """
     full = {spec.key: values.get(spec.key, spec.default) for spec in SCHEMA}
     doc: dict[str, Any] = {"/**": {"ros__parameters": nest(full)}}
-    for node, params in per_node.items():
+    for node in dict.fromkeys([*NODE_KEYS, *per_node]):
+        params = {k: full[k] for k in node_only_keys(node)} if node in NODE_KEYS else {}
+        params.update(per_node.get(node, {}))
         if params:
             doc[node] = {"ros__parameters": nest(params)}
     return doc
 
 
-#: Node-only timing parameters listed again in each node's section of config/dc_servo.yaml.
-NODE_ONLY: dict[str, tuple[str, ...]] = {
-    "drive": (
-        "timing.drive_state_subscribers",
-        "timing.command_timeout",
-        "timing.busy_wait",
-        "timing.clock_divider",
-        "timing.multiple_publishers",
-        "timing.settle",
-    ),
-    "controller": ("timing.model_timeout",),
-    "model": ("timing.model_lead", "timing.phase"),
-    "reference": ("timing.exit_when_done", "timing.phase"),
-}
 _CONFIG_HEADER = """\
 # Every parameter of the system with its default, in ROS 2 params-file form.
 #
@@ -176,8 +168,8 @@ _CONFIG_HEADER = """\
 #   dc-servo simulate --config config/dc_servo.yaml     (dc-servo run --config ... as well)
 #
 # "/**" holds every key of the one schema (dc_servo_friction/core/schema.py; `dc-servo params`
-# lists units, ranges and descriptions); every node declares all of them. The per-node sections
-# repeat the node-only timing.* parameters that matter to that node (same defaults).
+# lists units, ranges and descriptions); each node declares only the keys it uses (NODE_KEYS there).
+# The per-node sections repeat the node-only parameters (timing.*, recorder.*) only that node uses.
 # Regenerate: python -c "from dc_servo_friction.cli.run import write_default_config as w; w()"
 # test/test_nodes_config.py checks that this file equals the schema's defaults.
 """
@@ -190,7 +182,7 @@ def write_default_config(path: str | Path = "config/dc_servo.yaml") -> None:
     from dc_servo_friction.core.schema import defaults
 
     d = defaults()
-    doc = params_document(d, {n: {k: d[k] for k in keys} for n, keys in NODE_ONLY.items()})
+    doc = params_document(d, {})
     Path(path).write_text(_CONFIG_HEADER + yaml.safe_dump(doc, sort_keys=False, width=120), encoding="utf-8")
 
 

@@ -17,10 +17,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from dc_servo_friction.core.params import ReferenceParams
+
+if TYPE_CHECKING:
+    from dc_servo_friction.core.params import Config
 
 #: Amplitude of the paper's reference [rad]; fixes the default frequency.
 PAPER_AMPLITUDE_RAD = 1.0e-2
@@ -105,3 +109,16 @@ def sample(params: ReferenceParams, vs: float, dt_s: float) -> Trajectory:
     t = np.arange(n) * dt_s
     pos, vel = evaluate(params, vs, t)
     return Trajectory(t, pos, vel)
+
+
+def trajectory_of(config: Config) -> Trajectory:
+    """Reference samples of the run of ``config`` (the call the offline engine makes too)."""
+    return sample(config.reference, config.friction.vs, config.control.dt_s)
+
+
+def reference_at(traj: Trajectory, k: int) -> tuple[float, float]:
+    """(theta_ref [rad], omega_ref [rad/s]) of sample k; after the last sample the last position is held at rest."""
+    n = len(traj)
+    if k < n:
+        return float(traj.position[k]), float(traj.velocity[k])
+    return float(traj.position[n - 1]), 0.0

@@ -22,6 +22,7 @@ from dc_servo_friction.core.names import (
     MULTIPLE_PUBLISHER_POLICIES,
     REFERENCE_NAMES,
     STABILITY_POLICIES,
+    STORAGES,
     TIMING_MODES,
     U_HAT_SOURCES,
 )
@@ -47,6 +48,7 @@ class ParamSpec:
         low_open: True if the lower bound is excluded (``value > low``).
         choices: Allowed values of a text parameter.
         read_only: True where a change mid-run makes no sense (structure, rate, mode).
+        required: True if the default (an empty text) must be overridden before a node starts.
     """
 
     key: str
@@ -58,6 +60,7 @@ class ParamSpec:
     low_open: bool = False
     choices: tuple[str, ...] = ()
     read_only: bool = False
+    required: bool = False
 
     @property
     def kind(self) -> type:
@@ -66,6 +69,8 @@ class ParamSpec:
 
     def range_text(self) -> str:
         """Human-readable allowed range, used in every error message."""
+        if self.required:
+            return "a non-empty text (required)"
         if self.choices:
             return "one of " + ", ".join(self.choices)
         if self.kind is bool:
@@ -365,7 +370,156 @@ SCHEMA += (
     ),
 )
 
+# --- recorder: node-only parameters of the recorder node (nodes/recorder.py)
+SCHEMA += (
+    ParamSpec(
+        "recorder.output",
+        "",
+        "",
+        "bag directory to create; an existing path is refused",
+        read_only=True,
+        required=True,
+    ),
+    ParamSpec("recorder.storage", "mcap", "", "bag storage plugin", choices=STORAGES, read_only=True),
+    ParamSpec(
+        "recorder.flush_period",
+        0.1,
+        "s",
+        "the writer flushes the bag this often (MCAP: closes the chunk; sqlite3: commits); bounds what a SIGKILL loses",
+        low=0.001,
+        high=60.0,
+        read_only=True,
+    ),
+    ParamSpec(
+        "recorder.queue_size",
+        200_000,
+        "messages",
+        "bound of the queue between the callbacks and the writer thread; messages that find it full are "
+        "dropped and counted",
+        low=100,
+        high=100_000_000,
+        read_only=True,
+    ),
+    ParamSpec(
+        "recorder.discovery_period",
+        1.0,
+        "s",
+        "how often the graph is polled for new nodes (their parameters go into the bag's custom_data)",
+        low=0.1,
+        high=60.0,
+        read_only=True,
+    ),
+)
+
 SPECS: dict[str, ParamSpec] = {spec.key: spec for spec in SCHEMA}
+
+#: Groups of the experiment (:class:`~dc_servo_friction.core.params.Config`); the others are node-only.
+NODE_ONLY_GROUPS: frozenset[str] = frozenset({"timing", "recorder"})
+
+
+def _select(*patterns: str) -> tuple[str, ...]:
+    """Schema keys (in schema order) matching ``group.*`` or naming a key exactly."""
+    for pattern in patterns:
+        if not pattern.endswith(".*") and pattern not in SPECS:
+            msg = f"node key set names {pattern!r}, which is not a schema key"
+            raise ValueError(msg)
+    return tuple(
+        spec.key
+        for spec in SCHEMA
+        if any(spec.key == p or (p.endswith(".*") and spec.key.startswith(p[:-1])) for p in patterns)
+    )
+
+
+# Timing keys every node uses (ServoNode: diagnostics, shutdown watchdog, scheduling) and those of the
+# nodes that publish data and wait for their peers.
+_EVERY_NODE = ("timing.mode", "timing.rt_priority", "timing.diagnostics_period", "timing.stop_timeout")
+_LOOP_NODE = (*_EVERY_NODE, "timing.wait_subscribers", "timing.peer_log_period")
+# The controller's core (PositionController, gain_for) and the model's (NoLoadLoop with the same
+# controller) read the whole experiment except the analysis thresholds.
+_CONTROL_LOOP = ("drive.*", "friction.*", "nominal.*", "control.*", "compensation.*", "reference.*")
+
+#: The parameters each node declares, in schema order: the one definition used by the nodes'
+#: declarations, the params files (`dc-servo run`, ``config/dc_servo.yaml``) and the tests.
+NODE_KEYS: dict[str, tuple[str, ...]] = {
+    # The plant (DcDrive of drive.*, friction.*) at the sample rate; no controller gain.
+    "drive": _select(
+        "drive.*",
+        "friction.*",
+        "control.rate_hz",
+        *_LOOP_NODE,
+        "timing.command_timeout",
+        "timing.drive_state_subscribers",
+        "timing.busy_wait",
+        "timing.clock_divider",
+        "timing.multiple_publishers",
+        "timing.settle",
+    ),
+    "controller": _select(*_CONTROL_LOOP, *_LOOP_NODE, "timing.stamp_tolerance", "timing.model_timeout"),
+    "model": _select(
+        *_CONTROL_LOOP,
+        *_LOOP_NODE,
+        "timing.stamp_tolerance",
+        "timing.model_lead",
+        "timing.phase",
+        "timing.follower_max_lag",
+    ),
+    # core.reference.sample(reference.*, friction.vs, control.dt_s)
+    "reference": _select(
+        "reference.*",
+        "friction.vs",
+        "control.rate_hz",
+        *_LOOP_NODE,
+        "timing.stamp_tolerance",
+        "timing.phase",
+        "timing.follower_max_lag",
+        "timing.exit_when_done",
+    ),
+    # The whole experiment goes into the bag's custom_data.
+    "recorder": _select(
+        *(f"{g}.*" for g in dict.fromkeys(k.partition(".")[0] for k in SPECS) if g not in NODE_ONLY_GROUPS),
+        *_EVERY_NODE,
+        "recorder.*",
+    ),
+}
+
+
+def group_values(values: Mapping[str, Value], group: str) -> dict[str, Value]:
+    """Every key of ``group`` by its name in the group (``timing.mode`` -> ``mode``), for a typed struct.
+
+    Values come from ``values`` (validated) or, where missing, the schema default.
+
+    Raises:
+        ConfigError: A value is out of its range.
+    """
+    prefix = f"{group}."
+    return {
+        spec.key.removeprefix(prefix): validate_value(spec.key, values.get(spec.key, spec.default))
+        for spec in SCHEMA
+        if spec.key.startswith(prefix)
+    }
+
+
+def keys_for_node(name: str) -> tuple[str, ...]:
+    """The parameter keys node ``name`` declares (schema order).
+
+    Raises:
+        ConfigError: ``name`` is not a node of the system.
+    """
+    try:
+        return NODE_KEYS[name]
+    except KeyError:
+        msg = f"unknown node {name!r}: expected one of {', '.join(NODE_KEYS)}"
+        raise ConfigError(msg) from None
+
+
+def nodes_of(key: str) -> tuple[str, ...]:
+    """The nodes that declare ``key``."""
+    return tuple(node for node, keys in NODE_KEYS.items() if key in keys)
+
+
+def node_only_keys(name: str) -> tuple[str, ...]:
+    """The node-only keys (timing.*, recorder.*) that node ``name`` alone declares."""
+    return tuple(k for k in keys_for_node(name) if k.partition(".")[0] in NODE_ONLY_GROUPS and nodes_of(k) == (name,))
 
 
 def defaults() -> dict[str, Value]:

@@ -14,6 +14,7 @@ those of :mod:`dc_servo_friction.core.engine`: the drive publishes sample k at t
   far future (more than a tolerance ahead), or a restart of the publisher (stamps back to the start).
 * :class:`Stats`: percentiles of a timing quantity (jitter, latency) over a diagnostics window and
   over the whole run.
+* :class:`TimingParams`: the ``timing.*`` parameters of the schema as one typed, frozen struct.
 """
 
 from __future__ import annotations
@@ -21,10 +22,13 @@ from __future__ import annotations
 import math
 import random
 from array import array
+from collections.abc import Mapping
 from dataclasses import dataclass
 from enum import Enum
 
 import numpy as np
+
+from dc_servo_friction.core.schema import Value, group_values
 
 NS_PER_S = 1_000_000_000
 
@@ -263,3 +267,65 @@ class Stats:
     def roll(self) -> None:
         """Start a new window."""
         self._window = array("d")
+
+
+@dataclass(frozen=True)
+class TimingParams:
+    """The ``timing.*`` parameters (:mod:`dc_servo_friction.core.schema` has each one's meaning and range).
+
+    A node builds it once from its parameter values and again only after a parameter change, so its
+    loops read typed attributes and never a parameter by name.
+
+    Attributes:
+        mode: ``realtime`` or ``lockstep``.
+        command_timeout: Realtime drive: age of the newest command that gives the safe state [s].
+        drive_state_subscribers: Drive: matched drive/state subscriptions to wait for.
+        wait_subscribers: Matched subscriptions each data topic waits for.
+        model_lead: Model: samples published ahead of the newest drive sample.
+        follower_max_lag: Realtime followers: samples they may fall behind the drive.
+        rt_priority: SCHED_FIFO priority (0: ordinary scheduling).
+        phase: Realtime followers: publish delay after the drive's sample [periods].
+        model_timeout: Lock-step controller: wait for model/state [s].
+        busy_wait: Realtime drive: spin without sleeping this long before each deadline [s].
+        stamp_tolerance: Inputs: how far ahead of the newest accepted stamp a stamp may be [s].
+        clock_divider: Lock-step drive: /clock every this many samples.
+        multiple_publishers: Drive: ``safe_state`` or ``first_wins`` with two command publishers.
+        peer_log_period: Period of the "waiting for" log [s].
+        diagnostics_period: Period of the diagnostics topic [s].
+        stop_timeout: Longest shutdown before the watchdog ends the process [s].
+        settle: Drive: discovery settling time after all peers matched [s].
+        exit_when_done: Reference: exit 0 after the last sample.
+    """
+
+    mode: str
+    command_timeout: float
+    drive_state_subscribers: int
+    wait_subscribers: int
+    model_lead: int
+    follower_max_lag: int
+    rt_priority: int
+    phase: float
+    model_timeout: float
+    busy_wait: float
+    stamp_tolerance: float
+    clock_divider: int
+    multiple_publishers: str
+    peer_log_period: float
+    diagnostics_period: float
+    stop_timeout: float
+    settle: float
+    exit_when_done: bool
+
+    @property
+    def lockstep(self) -> bool:
+        """True in ``lockstep`` timing mode."""
+        return self.mode == "lockstep"
+
+    @staticmethod
+    def from_values(values: Mapping[str, Value]) -> TimingParams:
+        """Take the ``timing.*`` entries of ``values`` (validated; missing keys take the schema defaults).
+
+        Raises:
+            ConfigError: A value is out of its range.
+        """
+        return TimingParams(**group_values(values, "timing"))  # type: ignore[arg-type]

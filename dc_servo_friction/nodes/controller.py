@@ -32,25 +32,15 @@ from typing import Any
 
 from sensor_msgs.msg import JointState
 
+from dc_servo_friction.contract import JOINT_STATE_FIELDS
 from dc_servo_friction.core.controller import PositionController
 from dc_servo_friction.core.engine import gain_for
 from dc_servo_friction.core.params import Config
+from dc_servo_friction.core.reference import reference_at, trajectory_of
 from dc_servo_friction.core.timing import NS_PER_S, Gate, StampGate, sample_of
-from dc_servo_friction.nodes.common import (
-    DRIVE_STATE_FIELDS,
-    ServoNode,
-    StopFlag,
-    check_joint_state,
-    data_qos,
-    joint_state,
-    reference_at,
-    run_node,
-    set_stamp,
-    spin_batch,
-    stamp_of,
-    trajectory_of,
-    wait_log,
-)
+from dc_servo_friction.nodes.base import ServoNode
+from dc_servo_friction.nodes.messages import check_joint_state, data_qos, joint_state, set_stamp, stamp_of
+from dc_servo_friction.nodes.process import StopFlag, run_node, spin_batch
 
 #: (omega_0 [rad/s], i_A0 [A]) of one model sample, or None.
 Model = tuple[float, float] | None
@@ -63,7 +53,7 @@ class ControllerNode(ServoNode):
         """Build the core controller from the parameters and create the topics."""
         super().__init__("controller")
         self.qos = data_qos()
-        self.lockstep = self.timing("mode") == "lockstep"
+        self.lockstep = self.timing.lockstep
         self.pub_cmd = self.data_publisher(JointState, "drive/command")
         self.pub_comp = self.data_publisher(JointState, "controller/compensation")
         self.sub_state: Any = None
@@ -84,8 +74,8 @@ class ControllerNode(ServoNode):
         self.ctrl = PositionController(config, self.decision.kp)
         self.traj = trajectory_of(config)
         self.uses_model = self.ctrl.mode == "model_following"
-        self.gate = StampGate(self.dt_s, self.timing("stamp_tolerance"))
-        self._model_timeout_ns = int(self.timing("model_timeout") * NS_PER_S)
+        self.gate = StampGate(self.dt_s, self.timing.stamp_tolerance)
+        self._model_timeout_ns = int(self.timing.model_timeout * NS_PER_S)
         if self.uses_model and self.sub_model is None:
             self.sub_model = self.create_subscription(JointState, "model/state", self._on_model, self.qos)
 
@@ -100,13 +90,13 @@ class ControllerNode(ServoNode):
 
     # ---- inputs -----------------------------------------------------------------------------
     def _on_model(self, msg: JointState) -> None:
-        reason = check_joint_state(msg, DRIVE_STATE_FIELDS)
+        reason = check_joint_state(msg, JOINT_STATE_FIELDS)
         if reason is not None:
             self.reject("model/state", reason)
             return
         stamp = stamp_of(msg)
         k = sample_of(stamp, self.dt_s)
-        if stamp < 0 or (self.last_k >= 0 and (k - self.last_k) * self.dt_s > self.timing("stamp_tolerance")):
+        if stamp < 0 or (self.last_k >= 0 and (k - self.last_k) * self.dt_s > self.timing.stamp_tolerance):
             self.reject("model/state", f"future: stamp {stamp} ns too far from the drive's sample {self.last_k}")
             return
         if k <= self.last_k and not self.pending:
@@ -184,7 +174,7 @@ class ControllerNode(ServoNode):
     def extra_values(self) -> dict[str, str]:
         """Gain and mode for diagnostics."""
         return {
-            "mode": str(self.timing("mode")),
+            "mode": self.timing.mode,
             "compensation": self.ctrl.mode,
             "kp_v_per_rad": f"{self.decision.kp:.6g}",
             "sample": str(self.last_k),
@@ -194,7 +184,7 @@ class ControllerNode(ServoNode):
     def loop(self, executor: Any, stop: StopFlag) -> int:
         """Wait for the drive (and the model), then answer every drive sample until stopped."""
         last_log = 0
-        period = self.timing("peer_log_period")
+        period = self.timing.peer_log_period
         while not stop:
             what = []
             if self.pub_cmd.get_subscription_count() < 1:
@@ -204,7 +194,7 @@ class ControllerNode(ServoNode):
             what += self.unmatched_publishers()
             if not what:
                 break
-            last_log = wait_log(self, what, last_log, period)
+            last_log = self.wait_log(what, last_log)
             executor.spin_once(timeout_sec=0.05)
         if stop:
             return 0

@@ -46,17 +46,9 @@ from dc_servo_friction.core.timing import (
     sample_of,
     stamp_ns,
 )
-from dc_servo_friction.nodes.common import (
-    ServoNode,
-    StopFlag,
-    check_joint_state,
-    data_qos,
-    joint_state,
-    run_node,
-    set_stamp,
-    stamp_of,
-    wait_log,
-)
+from dc_servo_friction.nodes.base import ServoNode
+from dc_servo_friction.nodes.messages import check_joint_state, data_qos, joint_state, set_stamp, stamp_of
+from dc_servo_friction.nodes.process import StopFlag, run_node
 
 _RING = 4096  # publish times kept for the command latency (4 s at 1 kHz)
 
@@ -69,9 +61,9 @@ class DriveNode(ServoNode):
         super().__init__("drive")
         cfg = self.config
         self.dt_s = cfg.control.dt_s
-        self.lockstep = self.timing("mode") == "lockstep"
+        self.lockstep = self.timing.lockstep
         self.plant = DcDrive(cfg.drive, cfg.friction, self.dt_s)
-        self.latch = CommandLatch(self.dt_s, self.timing("command_timeout"))
+        self.latch = CommandLatch(self.dt_s, self.timing.command_timeout)
         qos = data_qos()
         self.pub_state = self.data_publisher(JointState, "drive/state")
         self.pub_friction = self.data_publisher(JointState, "drive/friction")
@@ -100,7 +92,7 @@ class DriveNode(ServoNode):
         old = self.plant
         self.plant = DcDrive(config.drive, config.friction, self.dt_s)
         self.plant.reset(old.theta, old.omega, old.current, old.z)
-        self.latch.timeout_s = self.timing("command_timeout")
+        self.latch.timeout_s = self.timing.command_timeout
 
     # ---- inputs -----------------------------------------------------------------------------
     def _on_command(self, msg: JointState) -> None:
@@ -142,7 +134,7 @@ class DriveNode(ServoNode):
 
     def _advance(self, k: int) -> None:
         """Latch the command for [t_k, t_k+1] and integrate the plant over it."""
-        blocked = self.publishers_on_command > 1 and self.timing("multiple_publishers") == "safe_state"
+        blocked = self.publishers_on_command > 1 and self.timing.multiple_publishers == "safe_state"
         u, verdict = self.latch.latch(k, blocked)
         self.counters[f"ticks_{verdict.value}"] += 1
         if verdict in (Verdict.LATE, Verdict.SAFE):
@@ -164,16 +156,16 @@ class DriveNode(ServoNode):
     def _why_safe(self, verdict: Verdict) -> str:
         if verdict is Verdict.BLOCKED:
             return f"{self.publishers_on_command} publishers on drive/command"
-        return f"newest command older than timing.command_timeout = {self.timing('command_timeout')} s"
+        return f"newest command older than timing.command_timeout = {self.timing.command_timeout} s"
 
     # ---- housekeeping -----------------------------------------------------------------------
     def _housekeeping(self, now: int) -> None:
-        if now - self._diag_last_ns >= self.timing("diagnostics_period") * NS_PER_S:
+        if self.diagnostics_due(now):
             n = self.sub_cmd.get_publisher_count()
             if n > 1 and n != self.publishers_on_command:
                 self.get_logger().error(
                     f"{n} publishers on drive/command (two controllers?): "
-                    f"behaviour timing.multiple_publishers = {self.timing('multiple_publishers')}"
+                    f"behaviour timing.multiple_publishers = {self.timing.multiple_publishers}"
                 )
             self.publishers_on_command = n
             self.maybe_publish_diagnostics(now)
@@ -189,7 +181,7 @@ class DriveNode(ServoNode):
     def extra_values(self) -> dict[str, str]:
         """Drive state for diagnostics."""
         return {
-            "mode": str(self.timing("mode")),
+            "mode": self.timing.mode,
             "sample": str(self.published),
             "safe_state": str(self.safe).lower(),
             "applied_voltage_v": f"{self.applied_voltage:.6g}",
@@ -207,7 +199,7 @@ class DriveNode(ServoNode):
 
     # ---- loops ------------------------------------------------------------------------------
     def _wait_for_peers(self, executor: Any, stop: StopFlag) -> None:
-        want = int(self.timing("drive_state_subscribers"))
+        want = self.timing.drive_state_subscribers
         last = 0
         while not stop:
             what = []
@@ -220,13 +212,13 @@ class DriveNode(ServoNode):
                 what.append("a publisher on drive/command (the controller)")
             if not what:
                 break
-            last = wait_log(self, what, last, self.timing("peer_log_period"))
+            last = self.wait_log(what, last)
             executor.spin_once(timeout_sec=0.05)
         self.publishers_on_command = self.sub_cmd.get_publisher_count()
-        end = time.monotonic_ns() + int(self.timing("settle") * NS_PER_S)
+        end = time.monotonic_ns() + int(self.timing.settle * NS_PER_S)
         while not stop and time.monotonic_ns() < end:
             executor.spin_once(timeout_sec=0.02)
-        self.get_logger().info(f"{DRIVE_STARTED} {self.timing('mode')} at {self.config.control.rate_hz:g} Hz")
+        self.get_logger().info(f"{DRIVE_STARTED} {self.timing.mode} at {self.config.control.rate_hz:g} Hz")
 
     def loop(self, executor: Any, stop: StopFlag) -> int:
         """Wait for the peers, then run the selected timing mode until stopped."""
@@ -240,8 +232,7 @@ class DriveNode(ServoNode):
 
     def _run_lockstep(self, executor: Any, stop: StopFlag) -> None:
         spin = executor.spin_once
-        divider = int(self.timing("clock_divider"))
-        log_period = self.timing("peer_log_period")
+        divider = self.timing.clock_divider
         self._publish_state(0)
         k = 0
         while not stop:
@@ -252,7 +243,7 @@ class DriveNode(ServoNode):
                     spin(timeout_sec=0.05)
                     now = time.monotonic_ns()
                     if now - waited > 0.5 * NS_PER_S:
-                        last = wait_log(self, [f"drive/command answering sample {k - 1}"], last, log_period)
+                        last = self.wait_log([f"drive/command answering sample {k - 1}"], last)
                         self._housekeeping(now)
                 if stop:
                     break
@@ -271,7 +262,7 @@ class DriveNode(ServoNode):
     def _run_realtime(self, executor: Any, stop: StopFlag) -> None:
         spin = executor.spin_once
         dt_s = self.dt_s
-        busy_ns = int(self.timing("busy_wait") * NS_PER_S)
+        busy_ns = int(self.timing.busy_wait * NS_PER_S)
         # Non-critical work of sample k (friction, diagnostics) waits until the command answering k
         # is in, or until this long before the next deadline: it never delays the round trip.
         late_work_ns = busy_ns + int(0.3 * dt_s * NS_PER_S)

@@ -1,6 +1,6 @@
 """The `recorder` node: every topic of the contract to a rosbag2 bag (rosbags, MCAP or sqlite3).
 
-``ros2 run dc_servo_friction recorder --ros-args --params-file run.yaml -p output:=out/bag``
+``ros2 run dc_servo_friction recorder --ros-args --params-file run.yaml -p recorder.output:=out/bag``
 
 Subscribes to every topic of :data:`dc_servo_friction.contract.TOPICS` (``clock`` as ``/clock``)
 with ``raw=True``; each callback hands the CDR bytes, unchanged, to
@@ -10,23 +10,22 @@ the Jazzy typestore and the publishers' offered QoS profiles. The log time of ea
 wall-clock receive time (also in lock-step runs, so loop timing can be analysed); the header
 stamps carry the sample time.
 
-Parameters (all read-only):
+Parameters: the ``recorder.*`` keys of the schema (:mod:`dc_servo_friction.core.schema`; all
+read-only), declared like every node's (:func:`~dc_servo_friction.core.schema.keys_for_node`):
 
-* ``output`` (string, required): bag directory to create. An existing path is refused: exit 2.
-* ``storage`` (string): ``mcap`` (default) or ``sqlite3``.
-* ``flush_period`` (double, s, default 0.1): the writer closes the MCAP chunk and flushes the file
-  (sqlite3: commits) this often. It bounds what a SIGKILL loses: the messages of the last
-  flush_period plus those still queued. Measured (test/test_recorder.py, 8 topics at 1 kHz, 2-core
-  machine at load 5): 34 to 114 ms of messages lost, MCAP and sqlite3 alike; the bag then reads with
-  ``dc-servo analyze --allow-truncated`` up to the cut.
-* ``queue_size`` (integer, messages, default 200000): bound of the queue between the callbacks and
-  the writer thread; messages that find it full are dropped and counted (diagnostics key
-  ``dropped_messages``, custom_data ``recorder_dropped``, shutdown report).
-* ``discovery_period`` (double, s, default 1.0): how often the graph is polled for new nodes
-  (their parameters go into custom_data ``node_parameters``).
-* every parameter of the schema (:mod:`dc_servo_friction.core.schema`), normally from the run's
-  shared params file (section ``/**``), as every node takes them: they give the bag's custom_data
-  ``config``, ``timing_mode`` (``timing.mode``), ``compensation_mode``, ``reference`` and ``gain``.
+* ``recorder.output`` (required): bag directory to create. An existing path is refused: exit 2.
+* ``recorder.storage``: ``mcap`` (default) or ``sqlite3``.
+* ``recorder.flush_period`` [s]: the writer closes the MCAP chunk and flushes the file (sqlite3:
+  commits) this often. A SIGKILL loses the messages of about the last flush period plus those still
+  queued; the bag then reads with ``dc-servo analyze --allow-truncated`` up to the cut.
+* ``recorder.queue_size`` [messages]: bound of the queue between the callbacks and the writer
+  thread; messages that find it full are dropped and counted (diagnostics key ``dropped_messages``,
+  custom_data ``recorder_dropped``, shutdown report).
+* ``recorder.discovery_period`` [s]: how often the graph is polled for new nodes (their parameters
+  go into custom_data ``node_parameters``).
+* every experiment parameter (drive.*, friction.*, ...), normally from the run's shared params file
+  (section ``/**``): they give the bag's custom_data ``config``, ``compensation_mode``,
+  ``reference`` and ``gain``; ``timing.mode`` gives ``timing_mode``.
 
 Diagnostics (status ``/recorder``): ``received <topic>`` per topic, ``received_messages``,
 ``written_messages``, ``dropped_messages``, ``queue_length``, ``max_queue_length``, ``flushes``,
@@ -44,26 +43,22 @@ import importlib
 import json
 import sys
 import time
+from collections.abc import Mapping
+from dataclasses import dataclass
 from typing import Any
 
-from rcl_interfaces.msg import (
-    FloatingPointRange,
-    IntegerRange,
-    ParameterDescriptor,
-    ParameterType,
-)
 from rcl_interfaces.srv import GetParameters, ListParameters
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import QoSProfile
 
 from dc_servo_friction.analysis.bagio import BagError, custom_data_for, utc_now_iso
-from dc_servo_friction.analysis.recording import DEFAULT_FLUSH_PERIOD_S, DEFAULT_QUEUE_SIZE, BagRecorder
+from dc_servo_friction.analysis.recording import BagRecorder
 from dc_servo_friction.contract import TOPICS
-from dc_servo_friction.core.names import STORAGES
-from dc_servo_friction.core.schema import ConfigError
-from dc_servo_friction.nodes.common import ServoNode, StopFlag, data_qos, plain, run_node, spin_batch
+from dc_servo_friction.core.schema import ConfigError, Value, group_values
+from dc_servo_friction.nodes.base import ServoNode
+from dc_servo_friction.nodes.messages import data_qos
+from dc_servo_friction.nodes.parameters import plain
+from dc_servo_friction.nodes.process import StopFlag, run_node, spin_batch
 
-#: Depth of the subscriptions of diagnostics and clock (their publishers use less; a deep reader costs nothing).
-_SMALL_DEPTH = 1000
 _INFINITE_NS = 2**63 - 1
 
 
@@ -100,8 +95,28 @@ def message_class(msgtype: str) -> Any:
     return getattr(importlib.import_module(f"{pkg}.msg"), name)
 
 
-def _descriptor(kind: int, text: str, **extra: Any) -> ParameterDescriptor:
-    return ParameterDescriptor(type=kind, description=text, read_only=True, **extra)
+@dataclass(frozen=True)
+class RecorderParams:
+    """The ``recorder.*`` parameters (meaning, units and ranges in the schema).
+
+    Attributes:
+        output: Bag directory to create.
+        storage: Bag storage plugin.
+        flush_period: Writer flush period [s].
+        queue_size: Bound of the callback-to-writer queue [messages].
+        discovery_period: Graph poll period [s].
+    """
+
+    output: str
+    storage: str
+    flush_period: float
+    queue_size: int
+    discovery_period: float
+
+    @staticmethod
+    def from_values(values: Mapping[str, Value]) -> RecorderParams:
+        """Take the ``recorder.*`` entries of ``values`` (missing keys take the schema defaults)."""
+        return RecorderParams(**group_values(values, "recorder"))  # type: ignore[arg-type]
 
 
 class RecorderNode(ServoNode):
@@ -116,65 +131,16 @@ class RecorderNode(ServoNode):
             ConfigError: Bad parameter, or the output path exists (exit 2).
         """
         super().__init__("recorder")
-        string, double, integer = (
-            ParameterType.PARAMETER_STRING,
-            ParameterType.PARAMETER_DOUBLE,
-            ParameterType.PARAMETER_INTEGER,
-        )
-        output = self.declare_parameter(
-            "output", "", _descriptor(string, "bag directory to create (refused if it exists)")
-        ).value
-        storage = self.declare_parameter(
-            "storage",
-            "mcap",
-            _descriptor(string, "bag storage", additional_constraints="one of " + ", ".join(STORAGES)),
-        ).value
-        flush = self.declare_parameter(
-            "flush_period",
-            DEFAULT_FLUSH_PERIOD_S,
-            _descriptor(
-                double,
-                "writer flush period [s]: bounds what a SIGKILL loses",
-                floating_point_range=[FloatingPointRange(from_value=0.001, to_value=60.0, step=0.0)],
-            ),
-        ).value
-        depth = self.declare_parameter(
-            "queue_size",
-            DEFAULT_QUEUE_SIZE,
-            _descriptor(
-                integer,
-                "bound of the callback-to-writer queue [messages]; overflow is dropped and counted",
-                integer_range=[IntegerRange(from_value=100, to_value=100_000_000, step=1)],
-            ),
-        ).value
-        self.discovery_period = self.declare_parameter(
-            "discovery_period",
-            1.0,
-            _descriptor(
-                double,
-                "graph poll period [s] for the parameters of new nodes",
-                floating_point_range=[FloatingPointRange(from_value=0.1, to_value=60.0, step=0.0)],
-            ),
-        ).value
-        if not output:
-            msg = "output is not set: expected -p output:=<new bag directory>"
-            raise ConfigError(msg)
-        if storage not in STORAGES:
-            msg = f"storage = {storage!r} is not allowed: expected one of {', '.join(STORAGES)}"
-            raise ConfigError(msg)
+        params = RecorderParams.from_values(self.values)
+        output, storage = params.output, params.storage
+        self.discovery_period = params.discovery_period
         self.node_parameters: dict[str, dict[str, Any]] = {
-            self.get_fully_qualified_name(): {
-                **{k: plain(v) for k, v in self.values.items()},
-                "output": output,
-                "storage": storage,
-                "flush_period": flush,
-                "queue_size": depth,
-            }
+            self.get_fully_qualified_name(): {k: plain(v) for k, v in self.values.items()}
         }
         custom = custom_data_for(
             self.config,
             writer="recorder",
-            timing_mode=str(self.values.get("timing.mode", "unknown")),
+            timing_mode=self.timing.mode,
             start_time=utc_now_iso(),
             node_parameters=self.node_parameters,
         )
@@ -183,8 +149,8 @@ class RecorderNode(ServoNode):
                 output,
                 storage,
                 custom,
-                flush_period_s=flush,
-                queue_size=depth,
+                flush_period_s=params.flush_period,
+                queue_size=params.queue_size,
                 sample_period_ns=round(self.config.control.dt_s * 1e9),
             )
         except BagError as exc:
@@ -195,16 +161,8 @@ class RecorderNode(ServoNode):
         self._subs: list[Any] = []
         for topic in TOPICS:
             name = "/clock" if topic.name == "clock" else topic.name
-            qos = (
-                data_qos()
-                if topic.type == "sensor_msgs/msg/JointState"
-                else QoSProfile(
-                    history=HistoryPolicy.KEEP_LAST,
-                    depth=_SMALL_DEPTH,
-                    reliability=ReliabilityPolicy.RELIABLE,
-                    durability=DurabilityPolicy.VOLATILE,
-                )
-            )
+            # Diagnostics and clock too: their publishers keep less, and a deep reader costs nothing.
+            qos = data_qos()
             resolved = self.resolve_topic_name(name)
             callback = self._callback(resolved, topic.type)
             sub = self.create_subscription(message_class(topic.type), resolved, callback, qos, raw=True)

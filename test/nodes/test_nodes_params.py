@@ -15,7 +15,7 @@ from nodes_support import Cluster, Probe, fresh_domain, no_traceback, wait_until
 from rcl_interfaces.msg import ParameterType
 from rclpy.parameter import Parameter
 
-from dc_servo_friction.core.schema import SCHEMA
+from dc_servo_friction.core.schema import keys_for_node
 
 
 @pytest.mark.parametrize(
@@ -58,7 +58,7 @@ def test_runtime_set_parameters_validated_as_a_whole(tmp_path: Path) -> None:
         assert "[ohm]" in r_a.description and r_a.floating_point_range
         assert rate.read_only and substeps.integer_range[0].from_value == 1
         names = call(client.list_parameters([], 0)).result.names
-        assert {spec.key for spec in SCHEMA} <= set(names)
+        assert set(names) - {"use_sim_time", "start_type_description_service"} == set(keys_for_node("controller"))
 
         def set_(*params: Parameter) -> object:
             return call(client.set_parameters_atomically(list(params))).result

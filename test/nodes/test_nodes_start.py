@@ -27,7 +27,7 @@ def _start_all_and_sigint(commands: dict[str, list[str]], env: dict[str, str], t
     procs = {}
     for exe, cmd in commands.items():
         env = {**env, "ROS_DOMAIN_ID": str(fresh_domain())}
-        extra = ["-p", f"output:={tmp / 'bag'}"] if exe == "recorder" else []
+        extra = ["-p", f"recorder.output:={tmp / 'bag'}"] if exe == "recorder" else []
         err = (tmp / f"{exe}.err").open("wb")
         out = (tmp / f"{exe}.out").open("wb")
         args = [*cmd, "--ros-args", "--params-file", str(CONFIG), "-p", "timing.peer_log_period:=0.5", *extra]

@@ -1,6 +1,6 @@
 """Shutdown is bounded (issue 4): a node stuck after SIGINT exits 1 after timing.stop_timeout with its stacks.
 
-The watchdog is the one a node arms (nodes.common.StopFlag / arm_stop_watchdog). The stuck part is
+The watchdog is the one a node arms (nodes.process.StopFlag / arm_stop_watchdog). The stuck part is
 a C call that keeps the GIL (``ctypes.PyDLL``): the worst case, in which no Python thread could
 run. The process sends itself SIGINT through the node's own handler, as `dc-servo run` does.
 """
@@ -21,7 +21,7 @@ from dc_servo_friction.core.schema import SPECS
 
 STUCK_AFTER_SIGINT = """
 import ctypes, os, signal, sys
-from dc_servo_friction.nodes.common import StopFlag
+from dc_servo_friction.nodes.process import StopFlag
 stop = StopFlag()
 stop.watchdog_s = {timeout}
 signal.signal(signal.SIGINT, stop.set)
@@ -58,7 +58,7 @@ def test_without_a_stop_request_the_watchdog_is_not_armed() -> None:
     proc, _ = _run(
         """
         import ctypes
-        from dc_servo_friction.nodes.common import StopFlag
+        from dc_servo_friction.nodes.process import StopFlag
         stop = StopFlag()
         stop.watchdog_s = 0.2
         ctypes.PyDLL(None).usleep(1_000_000)  # 1 s, five times the watchdog time: nothing fires

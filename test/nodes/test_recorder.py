@@ -49,7 +49,7 @@ def probe(domain: int) -> Iterator[RosProbe]:
 
 
 def _recorder(path: Path, domain: int, tmp: Path, *extra: str) -> object:
-    args = [RECORDER, "--ros-args", "-p", f"output:={path}", "-p", "timing.diagnostics_period:=0.2", *extra]
+    args = [RECORDER, "--ros-args", "-p", f"recorder.output:={path}", "-p", "timing.diagnostics_period:=0.2", *extra]
     return start_process(args, domain, tmp, "recorder")
 
 
@@ -96,7 +96,8 @@ def test_sigint_gives_a_complete_bag(storage: str, domain: int, probe: RosProbe,
     from rosgraph_msgs.msg import Clock
 
     bag = tmp_path / "bag"
-    proc = _recorder(bag, domain, tmp_path, "-p", f"storage:={storage}", "-p", "discovery_period:=0.2")
+    extra = ("-p", f"recorder.storage:={storage}", "-p", "recorder.discovery_period:=0.2")
+    proc = _recorder(bag, domain, tmp_path, *extra)
     try:
         pubs = probe.contract_publishers()
         diags = probe.subscribe("diagnostics", DiagnosticArray, depth=100)
@@ -148,7 +149,7 @@ def test_sigint_gives_a_complete_bag(storage: str, domain: int, probe: RosProbe,
         assert key in custom, key
     params = json.loads(custom["node_parameters"])
     assert "/recorder" in params and ("/probe" in params or storage != "mcap")
-    assert params["/recorder"]["storage"] == storage
+    assert params["/recorder"]["recorder.storage"] == storage
     assert custom["recorder_dropped"] == "0"
     # The independent reader agrees on counts and stamps.
     recs, _ = mcap_records(storage_file(bag)) if storage == "mcap" else sqlite_records(storage_file(bag))
@@ -161,7 +162,7 @@ def test_sigkill_loses_at_most_the_last_flush_period(domain: int, probe: RosProb
 
     flush_s = 0.1
     bag = tmp_path / "bag"
-    proc = _recorder(bag, domain, tmp_path, "-p", f"flush_period:={flush_s}")
+    proc = _recorder(bag, domain, tmp_path, "-p", f"recorder.flush_period:={flush_s}")
     pubs = probe.contract_publishers()
     _wait_matched(probe, pubs)
     clock = Clock()

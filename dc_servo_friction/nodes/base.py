@@ -1,0 +1,244 @@
+"""The base of every node: its schema parameters, Config and TimingParams, input checks, diagnostics, report.
+
+Nodes are thin adapters: a callback converts a message to floats, calls the core
+(:mod:`dc_servo_friction.core`), and converts back. No equation lives here. The process around a
+node (signals, executor, watchdog) is :mod:`dc_servo_friction.nodes.process`.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Mapping
+from typing import TYPE_CHECKING, Any
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import JointState
+
+from dc_servo_friction.contract import JOINT_STATE_FIELDS, timing_report_line
+from dc_servo_friction.core.params import Config
+from dc_servo_friction.core.schema import SPECS, ConfigError, Value, keys_for_node
+from dc_servo_friction.core.timing import NS_PER_S, Gate, StampGate, Stats, TimingParams
+from dc_servo_friction.nodes.messages import check_joint_state, data_qos, stamp_of
+from dc_servo_friction.nodes.parameters import changed_values, descriptor, start_values
+
+if TYPE_CHECKING:
+    from dc_servo_friction.nodes.process import StopFlag
+
+
+class ServoNode(Node):
+    """Base of the five nodes: their schema parameters, Config, TimingParams, input checks and diagnostics.
+
+    Attributes:
+        values: The node's parameter values by key (exactly :func:`keys_for_node` of its name).
+        config: The experiment Config of those values (other keys at their defaults: unused).
+        timing: The typed ``timing.*`` values, rebuilt after every accepted change.
+    """
+
+    #: Executor of the process: "events" (EventsExecutor) or "waitset" (see nodes.process).
+    EXECUTOR = "events"
+    #: Whether ``timing.stop_timeout`` counts from the stop request (else from the loop's end).
+    WATCHDOG_FROM_STOP = True
+
+    def __init__(self, name: str) -> None:
+        """Declare the node's schema parameters (validated by the core) and the diagnostics publisher.
+
+        Raises:
+            ConfigError: an override (params file or ``-p``) is invalid; the message names it.
+        """
+        super().__init__(name)
+        overrides: Mapping[str, Parameter] = getattr(self, "_parameter_overrides", {})
+        self.values = start_values(keys_for_node(name), overrides)
+        self.config = Config.from_values(self.values)
+        self.timing = TimingParams.from_values(self.values)
+        for key, value in self.values.items():
+            self.declare_parameter(key, value, descriptor(SPECS[key]), ignore_override=True)
+        self._pending: dict[str, Value] | None = None
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.add_post_set_parameters_callback(self._after_set_parameters)
+        self.rejected: dict[str, int] = {}
+        self.counters: dict[str, int] = {}
+        self.stats: dict[str, Stats] = {}
+        self.samples = 0  # samples handled (achieved rate)
+        self._data_publishers: list[tuple[str, Any]] = []
+        self._diag_pub = self.create_publisher(DiagnosticArray, "diagnostics", 10)
+        self._diag_last_ns = time.monotonic_ns()
+        self._diag_last_samples = 0
+        self._log_last_ns = 0
+        self.started_ns = time.monotonic_ns()
+
+    # ---- parameters -------------------------------------------------------------------------
+    def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
+        try:
+            new = changed_values(self.values, params)
+            self.check_values(new)
+        except ConfigError as exc:
+            self._pending = None
+            return SetParametersResult(successful=False, reason=str(exc))
+        self._pending = new
+        return SetParametersResult(successful=True)
+
+    def _after_set_parameters(self, params: list[Parameter]) -> None:
+        if self._pending is None:
+            return
+        new, self._pending = self._pending, None
+        if new == self.values:
+            return
+        self.values = new
+        self.config = Config.from_values(new)
+        self.timing = TimingParams.from_values(new)
+        self.apply_config(self.config)
+        changed = ", ".join(p.name for p in params)
+        self.get_logger().info(f"parameters changed: {changed}")
+
+    def check_values(self, values: Mapping[str, Value]) -> None:
+        """Extra node-specific validation of a whole new set of values (raise ConfigError)."""
+
+    def apply_config(self, config: Config) -> None:
+        """Rebuild the node's core objects after a validated runtime change (``self.timing`` is new already)."""
+
+    # ---- topics -----------------------------------------------------------------------------
+    def data_publisher(self, msg_type: Any, topic: str) -> Any:
+        """A publisher of a data topic (data QoS), counted by :meth:`unmatched_publishers`."""
+        pub = self.create_publisher(msg_type, topic, data_qos())
+        self._data_publishers.append((topic, pub))
+        return pub
+
+    def unmatched_publishers(self) -> list[str]:
+        """Data topics with fewer matched subscriptions than ``timing.wait_subscribers``."""
+        want = self.timing.wait_subscribers
+        out = []
+        for topic, pub in self._data_publishers:
+            n = pub.get_subscription_count()
+            if n < want:
+                out.append(f"{topic} subscribers {n}/{want}")
+        return out
+
+    def wait_log(self, what: list[str], last_ns: int) -> int:
+        """Log what the node waits for every ``timing.peer_log_period``; return the new last-log time [ns]."""
+        now = time.monotonic_ns()
+        if what and now - last_ns >= self.timing.peer_log_period * NS_PER_S:
+            self.get_logger().info("waiting for " + "; ".join(what))
+            return now
+        return last_ns
+
+    # ---- inputs -----------------------------------------------------------------------------
+    def accept_drive_state(self, msg: JointState, gate: StampGate) -> tuple[int, Gate] | None:
+        """Validate one drive/state message (fields, then stamp); drop and count it if it is bad.
+
+        Returns:
+            (stamp [ns], verdict OK or RESTART) for a usable sample, else None (already rejected).
+        """
+        reason = check_joint_state(msg, JOINT_STATE_FIELDS)
+        if reason is not None:
+            self.reject("drive/state", reason)
+            return None
+        stamp = stamp_of(msg)
+        verdict = gate.check(stamp)
+        if verdict is Gate.PAST or verdict is Gate.FUTURE:
+            self.reject("drive/state", f"{verdict.value}: stamp {stamp} ns, newest accepted {gate.last_ns} ns")
+            return None
+        return stamp, verdict
+
+    def reject(self, topic: str, reason: str) -> None:
+        """Drop one input message: count it (diagnostics) and log at a limited rate.
+
+        ``reason`` is ``"<code>: <detail>"``; the counter ``"<topic>: <code>"`` goes to diagnostics.
+        """
+        key = f"{topic}: {reason.partition(':')[0]}"
+        self.rejected[topic] = self.rejected.get(topic, 0) + 1
+        self.counters[key] = self.counters.get(key, 0) + 1
+        now = time.monotonic_ns()
+        if now - self._log_last_ns > NS_PER_S:
+            self._log_last_ns = now
+            self.get_logger().warning(
+                f"dropped a message on {topic}: {reason} ({self.rejected[topic]} dropped on this topic so far)"
+            )
+
+    def count(self, key: str, n: int = 1) -> None:
+        """Increment a named counter reported in diagnostics."""
+        self.counters[key] = self.counters.get(key, 0) + n
+
+    def stat(self, key: str) -> Stats:
+        """The named timing statistics (created on first use)."""
+        s = self.stats.get(key)
+        if s is None:
+            s = self.stats[key] = Stats()
+        return s
+
+    # ---- diagnostics ------------------------------------------------------------------------
+    def status(self) -> tuple[int, str]:
+        """(level, message) of the node's diagnostics status."""
+        return 0, "ok"
+
+    def extra_values(self) -> dict[str, str]:
+        """Node-specific key/values of the diagnostics status."""
+        return {}
+
+    def diagnostics_due(self, now_ns: int) -> bool:
+        """True once a diagnostics period has passed since the last publish."""
+        return now_ns - self._diag_last_ns >= self.timing.diagnostics_period * NS_PER_S
+
+    def maybe_publish_diagnostics(self, now_ns: int | None = None) -> None:
+        """Publish diagnostics if a diagnostics period has passed (cheap otherwise)."""
+        now = time.monotonic_ns() if now_ns is None else now_ns
+        if not self.diagnostics_due(now):
+            return
+        span = (now - self._diag_last_ns) / NS_PER_S
+        rate = (self.samples - self._diag_last_samples) / span if span > 0 else 0.0
+        self._diag_last_ns, self._diag_last_samples = now, self.samples
+        level, message = self.status()
+        kv: dict[str, str] = {"achieved_rate_hz": f"{rate:.1f}", "samples": str(self.samples)}
+        for name, s in self.stats.items():
+            w = s.window()
+            for q in ("p50", "p99", "max"):
+                kv[f"{name}_{q}_us"] = f"{w[q] * 1e6:.1f}"
+            s.roll()
+        kv["rejected_messages"] = str(sum(self.rejected.values()))
+        for key, value in sorted(self.counters.items()):
+            kv[key] = str(value)
+        kv.update(self.extra_values())
+        st = DiagnosticStatus(level=bytes([level]), name=self.get_fully_qualified_name(), message=message)
+        st.hardware_id = "dc_servo_friction"
+        st.values = [KeyValue(key=k, value=v) for k, v in kv.items()]
+        arr = DiagnosticArray(status=[st])
+        arr.header.stamp = self.get_clock().now().to_msg()
+        self._diag_pub.publish(arr)
+
+    def timing_report(self) -> dict[str, Any]:
+        """Timing statistics over the whole run (printed at shutdown)."""
+        wall = (time.monotonic_ns() - self.started_ns) / NS_PER_S
+        out: dict[str, Any] = {"node": self.get_name(), "samples": self.samples, "wall_s": round(wall, 3)}
+        for name, s in self.stats.items():
+            out[name + "_s"] = {k: (v if k == "n" else float(f"{v:.3e}")) for k, v in s.run().items()}
+        out["rejected"] = dict(self.rejected)
+        out["counters"] = dict(self.counters)
+        out.update(self.extra_values())
+        return out
+
+    def print_report(self) -> None:
+        """Print the timing statistics: one readable line per statistic and one strict-JSON line."""
+        rep = self.timing_report()
+        lines = [f"[{self.get_name()}] timing: {rep['samples']} samples in {rep['wall_s']} s"]
+        for name, s in self.stats.items():
+            r = s.run()
+            if r["n"]:
+                lines.append(
+                    f"[{self.get_name()}]   {name}: p50 {r['p50'] * 1e6:.0f} us, p99 {r['p99'] * 1e6:.0f} us, "
+                    f"max {r['max'] * 1e6:.0f} us (n = {int(r['n'])})"
+                )
+        if self.counters:
+            lines.append(f"[{self.get_name()}]   counters: {json.dumps(self.counters, sort_keys=True)}")
+        print("\n".join(lines), flush=True)
+        print(timing_report_line(rep), flush=True)
+
+    # ---- the loop ---------------------------------------------------------------------------
+    def loop(self, executor: Any, stop: StopFlag) -> int:
+        """Run until stopped; return the exit code (subclasses override)."""
+        while not stop:
+            executor.spin_once(timeout_sec=0.1)
+            self.maybe_publish_diagnostics()
+        return 0

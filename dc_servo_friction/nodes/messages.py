@@ -1,0 +1,87 @@
+"""Messages of the nodes: QoS profiles, header stamps and the checks of the contract's JointStates.
+
+* QoS of state and command topics (:func:`data_qos`): reliable, keep-last, depth :data:`QOS_DEPTH`
+  = 1000 (one second at 1 kHz). In lock-step the closed loop never has more than two samples in
+  flight, so nothing is dropped; the depth is for readers that lag (the recorder): a reader may fall
+  a whole second behind before a sample is lost.
+* The followers (model, reference) need only the newest drive sample: they subscribe to
+  ``drive/state`` with :func:`newest_qos` (reliable, keep-last 1). Whatever they did not take is
+  replaced by the next sample, so a follower that falls behind skips to the present instead of
+  working through a backlog.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable
+from typing import Any
+
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+
+from dc_servo_friction.contract import JOINT_NAME, JOINT_STATE_FIELDS
+from dc_servo_friction.core.timing import NS_PER_S
+
+#: Depth of the reliable keep-last history of every data topic (see the module docstring).
+QOS_DEPTH = 1000
+
+
+def _reliable(depth: int) -> QoSProfile:
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST,
+        depth=depth,
+        reliability=ReliabilityPolicy.RELIABLE,
+        durability=DurabilityPolicy.VOLATILE,
+    )
+
+
+def data_qos() -> QoSProfile:
+    """QoS of state and command topics: reliable, volatile, keep-last :data:`QOS_DEPTH`."""
+    return _reliable(QOS_DEPTH)
+
+
+def newest_qos() -> QoSProfile:
+    """QoS of a follower's ``drive/state`` subscription: reliable, volatile, keep-last 1 (the newest sample)."""
+    return _reliable(1)
+
+
+def stamp_of(msg: Any) -> int:
+    """Header stamp [ns] of a stamped message."""
+    s = msg.header.stamp
+    return int(s.sec) * NS_PER_S + int(s.nanosec)
+
+
+def set_stamp(msg: Any, stamp: int) -> None:
+    """Set the header stamp of ``msg`` to ``stamp`` [ns]."""
+    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp, NS_PER_S)
+
+
+def joint_state() -> JointState:
+    """A JointState naming the contract's joint (reused for every publish of one topic)."""
+    msg = JointState()
+    msg.name = [JOINT_NAME]
+    return msg
+
+
+def check_joint_state(msg: JointState, required: Iterable[str]) -> str | None:
+    """Return why ``msg`` is invalid, or None.
+
+    Valid: name == [JOINT_NAME]; each required field has exactly one entry; the other fields of
+    :data:`~dc_servo_friction.contract.JOINT_STATE_FIELDS` are empty or have one entry; every
+    entry is finite.
+    """
+    names = msg.name
+    if len(names) != 1 or names[0] != JOINT_NAME:
+        return f"name: wrong joint name {list(names)!r} (expected [{JOINT_NAME!r}])"
+    for name in JOINT_STATE_FIELDS:
+        values = getattr(msg, name)
+        n = len(values)
+        if name in required:
+            if n != 1:
+                return f"length: {name} has {n} entries (expected 1)"
+        elif n > 1:
+            return f"length: {name} has {n} entries (expected 0 or 1)"
+        for v in values:
+            if not math.isfinite(v):
+                return f"non-finite: {name} = {v!r}"
+    return None

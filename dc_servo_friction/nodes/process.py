@@ -1,0 +1,191 @@
+"""The process around a node: signals, supervisor death, executor, real-time priority, bounded shutdown.
+
+* Executor: ``rclpy.experimental.EventsExecutor`` for drive, controller and recorder (its callbacks
+  are dispatched from C++, cheaper per message than the SingleThreadedExecutor), spun by the node's
+  own loop with ``spin_once(timeout)`` because in this rclpy it ignores SIGINT. The EventsExecutor
+  queues one event per arriving message without a bound, so a process that cannot keep up grows
+  without limit; the followers (model, reference) therefore use the wait-set SingleThreadedExecutor
+  (``EXECUTOR = "waitset"``), whose only backlog is the bounded DDS history.
+* Signals: SIGINT/SIGTERM set a :class:`StopFlag` (rclpy's own handler is disabled), the loop ends,
+  the node prints its timing statistics and the process exits 0.
+* Bounded shutdown: from the stop request (the recorder: from the closed bag) the node has
+  ``timing.stop_timeout`` to finish; past it a watchdog (``faulthandler``, a C thread that needs no
+  GIL) prints the stacks of every thread and exits 1, so a teardown stuck in the middleware is
+  reported and cannot outlive its supervisor. Teardown order: executor shutdown, node destruction,
+  context shutdown. Fast DDS can livelock while a participant is destroyed (docs/fastdds-livelock.md).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import faulthandler
+import gc
+import os
+import signal
+import sys
+from collections.abc import Callable
+from typing import Any
+
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from rclpy.signals import SignalHandlerOptions
+from rclpy.task import Future
+from rclpy.utilities import try_shutdown
+
+from dc_servo_friction.core.schema import ConfigError
+from dc_servo_friction.nodes.base import ServoNode
+from dc_servo_friction.rosenv import SUPERVISOR_ENV
+
+#: Exit code of a node refused because of a bad parameter (as the CLI).
+EXIT_CONFIG = 2
+#: prctl(2) option: the signal this process gets when its parent dies.
+PR_SET_PDEATHSIG = 1
+
+
+def follow_supervisor() -> None:
+    """Get SIGTERM when the supervisor that started this node dies (Linux ``PR_SET_PDEATHSIG``).
+
+    Only when :data:`~dc_servo_friction.rosenv.SUPERVISOR_ENV` names the parent: `dc-servo run`
+    starts its nodes in a process group of their own (out of reach of the terminal's Ctrl-C), so a
+    supervisor killed with SIGKILL would otherwise leave them running. Call it after the SIGTERM
+    handler is installed: a supervisor that died before the request is answered with SIGTERM too.
+    """
+    supervisor = os.environ.get(SUPERVISOR_ENV)
+    if not supervisor or not sys.platform.startswith("linux"):
+        return
+    try:
+        ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, int(signal.SIGTERM), 0, 0, 0)
+    except (OSError, AttributeError):  # pragma: no cover - no prctl in this libc
+        return
+    if str(os.getppid()) != supervisor:
+        os.kill(os.getpid(), signal.SIGTERM)
+
+
+def arm_stop_watchdog(timeout_s: float) -> None:
+    """Exit 1 after ``timeout_s`` unless the process has ended, printing every thread's stack first.
+
+    A C thread (``faulthandler``) does it: it works while Python code or the middleware is stuck,
+    with or without the GIL. Arming again restarts the countdown.
+    """
+    faulthandler.dump_traceback_later(timeout_s, repeat=False, file=sys.stderr, exit=True)
+
+
+class StopFlag:
+    """Set by SIGINT/SIGTERM; the node loops poll it.
+
+    Attributes:
+        signum: The signal that requested the stop, or None.
+        watchdog_s: If set, the first stop request arms :func:`arm_stop_watchdog` with it.
+    """
+
+    def __init__(self) -> None:
+        """Create an unset flag."""
+        self.signum: int | None = None
+        self.watchdog_s: float | None = None
+
+    def __bool__(self) -> bool:
+        """True once a stop was requested."""
+        return self.signum is not None
+
+    def set(self, signum: int, _frame: object = None) -> None:
+        """Signal handler: request the stop (and arm the watchdog on the first request)."""
+        if self.signum is None and self.watchdog_s is not None:
+            arm_stop_watchdog(self.watchdog_s)
+        self.signum = signum
+
+
+def spin_batch(executor: Any, timeout_s: float) -> None:
+    """Run every callback that becomes ready within ``timeout_s`` [s], then return.
+
+    With the EventsExecutor the whole batch runs in C++ (one call instead of one ``spin_once``
+    round trip through Python per message). A stop signal is seen within ``timeout_s``.
+    """
+    executor.spin_until_future_complete(Future(), timeout_sec=timeout_s)
+
+
+def make_executor(kind: str = "events") -> Any:
+    """The executor of ``kind`` (see the module docstring).
+
+    ``"events"``: the EventsExecutor, or the SingleThreadedExecutor if this rclpy has none.
+    ``"waitset"``: the SingleThreadedExecutor.
+    """
+    from rclpy.executors import SingleThreadedExecutor
+
+    if kind == "events":
+        try:
+            from rclpy.experimental.events_executor import EventsExecutor
+
+            return EventsExecutor()
+        except ImportError:  # pragma: no cover - older rclpy
+            pass
+    elif kind != "waitset":
+        msg = f"unknown executor kind {kind!r} (expected 'events' or 'waitset')"
+        raise ValueError(msg)
+    return SingleThreadedExecutor()
+
+
+def apply_rt_priority(node: ServoNode) -> None:
+    """Put every thread of this process (DDS threads included) under SCHED_FIFO at ``timing.rt_priority``.
+
+    Threads created later inherit it. Without the permission the node logs a warning and runs on
+    with ordinary scheduling. Kernel RT throttling (95 % by default) keeps a busy loop from freezing a core.
+    """
+    prio = node.timing.rt_priority
+    if prio <= 0 or not hasattr(os, "sched_setscheduler"):
+        return
+    try:
+        for tid in os.listdir("/proc/self/task"):
+            os.sched_setscheduler(int(tid), os.SCHED_FIFO, os.sched_param(prio))
+    except (OSError, ValueError) as exc:
+        node.get_logger().warning(f"timing.rt_priority = {prio}: cannot set SCHED_FIFO ({exc}); ordinary scheduling")
+        return
+    node.get_logger().info(f"SCHED_FIFO priority {prio} for every thread")
+
+
+def run_node(name: str, factory: Callable[[], ServoNode], argv: list[str] | None = None) -> int:
+    """Process entry point of a node: init, build, loop, report, shut down; return the exit code."""
+    args = sys.argv if argv is None else argv
+    stop = StopFlag()
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    signal.signal(signal.SIGINT, stop.set)
+    signal.signal(signal.SIGTERM, stop.set)
+    follow_supervisor()
+    node: ServoNode | None = None
+    executor: Any = None
+    code = 0
+    try:
+        node = factory()
+        stop_timeout = node.timing.stop_timeout
+        if node.WATCHDOG_FROM_STOP:
+            stop.watchdog_s = stop_timeout
+        executor = make_executor(node.EXECUTOR)
+        executor.add_node(node)
+        apply_rt_priority(node)
+        # Move everything allocated so far (rclpy, numpy, scipy) out of the collector's reach, so a
+        # full collection during the loop does not walk it (a pause of many milliseconds otherwise).
+        gc.collect()
+        gc.freeze()
+        code = node.loop(executor, stop)
+        if not node.WATCHDOG_FROM_STOP:
+            arm_stop_watchdog(stop_timeout)
+    except ConfigError as exc:
+        print(f"{name}: error: {exc}", file=sys.stderr, flush=True)
+        code = EXIT_CONFIG
+    except (KeyboardInterrupt, ExternalShutdownException):
+        code = 0
+    finally:
+        if node is not None:
+            try:
+                node.print_report()
+            except Exception as exc:
+                print(f"{name}: cannot print the timing report: {exc}", file=sys.stderr)
+            # The executor lets go of the node's entities before they are destroyed.
+            if executor is not None:
+                executor.shutdown(timeout_sec=1.0)
+            node.destroy_node()
+        try_shutdown()
+        # A repeated SIGINT/SIGTERM during interpreter teardown must not turn exit 0 into -2:
+        # Python resets its own handlers to the default at finalisation, but keeps SIG_IGN.
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    return code
