@@ -113,7 +113,6 @@ reference:
 recorder:
   ros__parameters:
     recorder:
-      output: ''
       storage: mcap
       flush_period: 0.1
       queue_size: 200000

@@ -518,8 +518,16 @@ def nodes_of(key: str) -> tuple[str, ...]:
 
 
 def node_only_keys(name: str) -> tuple[str, ...]:
-    """The node-only keys (timing.*, recorder.*) that node ``name`` alone declares."""
-    return tuple(k for k in keys_for_node(name) if k.partition(".")[0] in NODE_ONLY_GROUPS and nodes_of(k) == (name,))
+    """The node-only keys (timing.*, recorder.*) that node ``name`` alone declares, for its params-file section.
+
+    A required key is left out: in a node's own section its empty default would win over a
+    ``-p key:=value`` given on the command line (ROS applies node sections after ``/**``).
+    """
+    return tuple(
+        k
+        for k in keys_for_node(name)
+        if k.partition(".")[0] in NODE_ONLY_GROUPS and nodes_of(k) == (name,) and not SPECS[k].required
+    )
 
 
 def defaults() -> dict[str, Value]:

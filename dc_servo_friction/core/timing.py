@@ -211,8 +211,8 @@ class Stats:
     The window is what one diagnostics message reports; :meth:`roll` starts the next one. The
     run percentiles come from a uniform reservoir sample of at most ``capacity`` values (Vitter's
     algorithm R, seeded, so runs are repeatable): every value of the run is equally likely to be
-    kept, and memory stays at ``8 * capacity`` bytes however long the run (0.5 MiB by default;
-    a soak of hours keeps the nodes' memory flat). The run maximum is exact.
+    kept, and memory stays at ``8 * capacity`` bytes however long the run (0.5 MiB by default).
+    The run maximum is exact.
     """
 
     def __init__(self, capacity: int = 65_536) -> None:
