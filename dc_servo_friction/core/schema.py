@@ -252,8 +252,8 @@ SCHEMA += (
         "timing.wait_subscribers",
         0,
         "",
-        "every node: matched subscriptions each of its data topics needs before the node joins the loop (1: "
-        "a recorder)",
+        "every node that publishes data: matched subscriptions each data topic needs before the node joins the "
+        "loop (1: a recorder)",
         low=0,
         high=64,
         read_only=True,
