@@ -38,15 +38,16 @@ from typing import TYPE_CHECKING
 from dc_servo_friction.bag.errors import BagError
 from dc_servo_friction.bag.metadata import write_sidecar
 from dc_servo_friction.bag.writer import add_contract_connection, check_output_path, flush_writer, open_writer
+from dc_servo_friction.core.schema import SPECS
 
 if TYPE_CHECKING:
     from rosbags.interfaces import Connection, Qos
     from rosbags.rosbag2 import Writer
 
-#: Default bound of the queue between the callbacks and the writer thread [messages].
-DEFAULT_QUEUE_SIZE = 200_000
-#: Default period of the writer's flush (the SIGKILL loss bound) [s].
-DEFAULT_FLUSH_PERIOD_S = 0.1
+#: Default bound of the queue between the callbacks and the writer thread [messages] (the schema's).
+DEFAULT_QUEUE_SIZE = int(SPECS["recorder.queue_size"].default)  # type: ignore[arg-type]
+#: Default period of the writer's flush (the SIGKILL loss bound) [s] (the schema's).
+DEFAULT_FLUSH_PERIOD_S = float(SPECS["recorder.flush_period"].default)  # type: ignore[arg-type]
 #: Period of the writer thread's drain of the hand-off queue [s] (at most the flush period).
 WRITER_POLL_S = 0.01
 

@@ -70,7 +70,7 @@ class Probe:
     @staticmethod
     def qos(depth: int = DEPTH) -> Any:
         """The nodes' data QoS (reliable, volatile, keep-last) with history ``depth``."""
-        from dc_servo_friction.nodes.common import data_qos
+        from dc_servo_friction.nodes.messages import data_qos
 
         profile = data_qos()
         profile.depth = depth

@@ -111,7 +111,7 @@ def test_ctrl_c_reaches_the_supervisor_only_and_every_node_exits_0(tmp_path: Pat
     proc, children = _start_long_run(out)
     try:
         # The nodes run in a process group of their own: the terminal's SIGINT to the job's group
-        # reaches dc-servo run only, which stops them one at a time (dc_servo_friction.shutdown).
+        # reaches dc-servo run only, which stops them one at a time (dc_servo_friction.system.stop).
         assert all(os.getpgid(c) != os.getpgid(proc.pid) for c in children)
         os.killpg(proc.pid, signal.SIGINT)
         _, err = proc.communicate(timeout=60.0)
