@@ -16,9 +16,10 @@ import pytest
 
 pytest.importorskip("rclpy")
 
-from nodes_support import fresh_domain
+
 
 from dc_servo_friction.core.schema import NODE_KEYS, SCHEMA, keys_for_node
+from dc_servo_friction.rosenv import private_domain_id as fresh_domain
 from dc_servo_friction.rosenv import ros_env
 
 BUILD_EACH_NODE = """
