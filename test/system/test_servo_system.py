@@ -32,7 +32,7 @@ def test_plan_of_a_subset_counts_its_drive_state_readers_and_orders_the_nodes(tm
     assert full.per_node["drive"]["timing.drive_state_subscribers"] == 4
     assert full.values["timing.wait_subscribers"] == 1
     assert full.per_node["recorder"]["timing.rt_priority"] == 19
-    assert full.document()["recorder"]["ros__parameters"]["output"] == str(tmp_path / "bag")
+    assert full.document()["recorder"]["ros__parameters"]["recorder"]["output"] == str(tmp_path / "bag")
 
 
 @pytest.mark.parametrize(
