@@ -15,14 +15,14 @@ from pathlib import Path
 
 import numpy as np
 
-from dc_servo_friction.analysis.metrics import compute
 from dc_servo_friction.cli.common import CliError, Progress, add_config_options, config_values
 from dc_servo_friction.core.controller import MODES
-from dc_servo_friction.core.engine import RunResult, simulate
+from dc_servo_friction.core.engine import simulate
 from dc_servo_friction.core.names import STORAGES
 from dc_servo_friction.core.params import Config
 from dc_servo_friction.core.reference import SCALES
 from dc_servo_friction.core.schema import ConfigError
+from dc_servo_friction.sweep.row import result_row
 
 
 def add_parser(parser: argparse.ArgumentParser) -> None:
@@ -44,25 +44,13 @@ def add_parser(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--quiet", action="store_true", help="no progress output")
 
 
-def result_row(result: RunResult, reference_label: str) -> dict[str, object]:
-    """The metrics of one run as the JSON object of `--json`."""
-    cfg = result.config
-    m = compute(result.signals, cfg.analysis.stuck_velocity)
-    row: dict[str, object] = {
-        "mode": cfg.compensation.mode,
-        "reference": reference_label,
-        "amplitude_rad": cfg.reference.amplitude,
-        "kp_v_per_rad": result.gain.kp,
-        "kp_requested_v_per_rad": result.gain.requested,
-        "kp_clamped": result.gain.clamped,
-    }
-    row.update(m.as_dict())
-    row.update(
-        sim_time_s=result.sim_time_s,
-        wall_time_s=result.wall_time_s,
-        realtime_factor=result.realtime_factor,
-    )
-    return row
+def compare_modes(text: str | None, default: str) -> list[str]:
+    """The modes of ``--compare`` (a comma list; ``default`` without it); an unknown mode is a CliError."""
+    modes = [m.strip() for m in text.split(",")] if text else [default]
+    for mode in modes:
+        if mode not in MODES:
+            raise CliError(f"--compare: unknown mode {mode!r}: expected one of {', '.join(MODES)}")
+    return modes
 
 
 def _table(rows: list[dict[str, object]]) -> str:
@@ -97,10 +85,7 @@ def run(args: argparse.Namespace) -> int:
         args.reference = None
     values = config_values(args)
     base = Config.from_values(values)
-    modes = [m.strip() for m in args.compare.split(",")] if args.compare else [base.compensation.mode]
-    for mode in modes:
-        if mode not in MODES:
-            raise CliError(f"--compare: unknown mode {mode!r}: expected one of {', '.join(MODES)}")
+    modes = compare_modes(args.compare, base.compensation.mode)
     amplitudes = list(SCALES) if scales else [base.reference.amplitude]
     label = "scales" if scales else base.reference.name
     out_dir = Path(args.out) if args.out else None

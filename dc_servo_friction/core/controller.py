@@ -34,7 +34,10 @@ Compensation modes (``compensation.mode``):
   (scaled by ``compensation.lugre_factor``): with ``friction.enabled = false`` it believes there is
   no friction and u_comp = 0.
 
-Eq. 9 is :func:`armature_voltage`; every mode and the no-load model use that one function.
+Eq. 9 is :func:`eq9_voltage` (:func:`armature_voltage` on a parameter set); every mode and the
+no-load model use that one function. One sample of every mode is the kernel :func:`controller_step`
+(:mod:`dc_servo_friction.core.kernel`): the class calls it as plain Python, the offline engine's
+compiled loop calls it compiled.
 """
 
 from __future__ import annotations
@@ -43,8 +46,9 @@ import math
 from dataclasses import replace
 from typing import NamedTuple
 
-from dc_servo_friction.core.filters import DiscreteTF, QFilter, tustin_tf
-from dc_servo_friction.core.lugre import LuGreObserver
+from dc_servo_friction.core.filters import DiscreteTF, QFilter, qfilter_update, tf_update, tustin_tf
+from dc_servo_friction.core.kernel import Coefficients, State, kernel
+from dc_servo_friction.core.lugre import LuGreObserver, observer_update
 from dc_servo_friction.core.names import COMPENSATION_MODES
 from dc_servo_friction.core.params import Config, DriveParams
 from dc_servo_friction.core.schedule import controller_tf
@@ -54,10 +58,114 @@ MODES = COMPENSATION_MODES
 #: Fade-out time constant of u_comp when the no-load model is lost [s].
 FALLBACK_TAU_S = 0.05
 
+# Mode codes of controller_step: the index of each mode in COMPENSATION_MODES, as floats.
+_INVERSE = float(MODES.index("inverse_model"))
+_FOLLOWING = float(MODES.index("model_following"))
+_INTEGRAL = float(MODES.index("integral"))
+_LUGRE = float(MODES.index("lugre_feedforward"))
+#: Length of the controller state vector of :func:`controller_step`.
+STATE_SIZE = 12
+
+
+@kernel
+def eq9_voltage(  # noqa: PLR0917 - kernels take their floats positionally
+    r_a: float, l_a: float, k_phi: float, current: float, current_rate: float, omega: float
+) -> float:
+    """Eq. 9: u_A = R_A i_A + L_A di_A/dt + K_phi omega [V] from [ohm], [H], [N*m/A], [A], [A/s], [rad/s]."""
+    return r_a * current + l_a * current_rate + k_phi * omega
+
 
 def armature_voltage(drive: DriveParams, current: float, current_rate: float, omega: float) -> float:
     """Eq. 9: u_A = R_A i_A + L_A di_A/dt + K_phi omega [V] from [A], [A/s], [rad/s]."""
-    return drive.R_A * current + drive.L_A * current_rate + drive.K_phi * omega
+    return eq9_voltage(drive.R_A, drive.L_A, drive.K_phi, current, current_rate, omega)
+
+
+@kernel
+def controller_step(  # noqa: PLR0917 - the kernel takes every signal and vector positionally
+    k: tuple[float, ...],
+    kq: tuple[float, ...],
+    kl: tuple[float, ...],
+    cb: Coefficients,
+    ca: Coefficients,
+    cs: State,
+    s: State,
+    reference: float,
+    theta: float,
+    omega: float,
+    current: float,
+    model_omega: float,
+    model_current: float,
+    has_model: bool,
+) -> tuple[float, float, float, float, bool, bool]:
+    """One sample of :class:`PositionController` (every mode; see the module docstring).
+
+    Args:
+        k: Scalars (:meth:`PositionController.coefficients` layout: mode code, Kp, dt, voltage
+            limit, compensation gain, command source, fade factor, LuGre on, omega_i, R_A, L_A,
+            K_phi, J / K_phi).
+        kq: Q filter coefficients (:func:`~dc_servo_friction.core.filters.qfilter_update`).
+        kl: LuGre observer coefficients (:func:`~dc_servo_friction.core.lugre.observer_update`).
+        cb: Numerator of C(z).
+        ca: Denominator of C(z).
+        cs: State of C(z) (updated in place).
+        s: Controller state (updated in place): Q states of current, omega and command (two each),
+            LuGre z, integral, last u_comp, u_{k-1}, u_{k-2}, sign of the last saturation.
+        reference: theta_ref [rad].
+        theta: Measured position [rad].
+        omega: Measured velocity [rad/s].
+        current: Measured armature current [A].
+        model_omega: omega_0 of the no-load model [rad/s].
+        model_current: i_A0 of the no-load model [A].
+        has_model: False if the no-load model is lost (model_following fades out).
+
+    Returns:
+        (voltage, u_ctrl, u_comp, error, saturated, fallback): the fields of :class:`ControlOutput`.
+    """
+    mode, kp, dt, lim, comp_gain, command_source, fade, lugre_on, wi, r_a, l_a, k_phi, j_per_k = k
+    error = reference - theta
+    p_in = kp * error
+    fallback = False
+    if mode == _INTEGRAL:
+        # Conditional integration: hold the integral while the last output saturated this way.
+        if not (s[11] * error > 0.0):
+            s[7] += wi * error * dt
+        p_in = kp * (error + s[7])
+    u_ctrl = tf_update(cb, ca, cs, p_in)
+    u_comp = 0.0
+    if mode == _INVERSE:
+        s[2], s[3], qw, dqw, ddqw = qfilter_update(kq, s[2], s[3], omega)
+        if command_source > 0.0:
+            s[4], s[5], u_hat, _, _ = qfilter_update(kq, s[4], s[5], s[10])
+        else:
+            s[0], s[1], qi, dqi, _ = qfilter_update(kq, s[0], s[1], current)
+            u_hat = eq9_voltage(r_a, l_a, k_phi, qi, dqi, qw)
+        u_a0 = eq9_voltage(r_a, l_a, k_phi, j_per_k * dqw, j_per_k * ddqw, qw)
+        u_comp = comp_gain * (u_hat - u_a0)
+    elif mode == _FOLLOWING:
+        if not has_model:
+            fallback = True
+            u_comp = s[8] * fade
+        else:
+            # Eq. 9 and Q are linear, so Q[u_hat_A] - Q[u_A0] is eq. 9 applied to the filtered
+            # differences i - i_A0 and omega - omega_0: one filter pass instead of two.
+            s[0], s[1], qi, dqi, _ = qfilter_update(kq, s[0], s[1], current - model_current)
+            s[2], s[3], qw, _, _ = qfilter_update(kq, s[2], s[3], omega - model_omega)
+            u_comp = comp_gain * eq9_voltage(r_a, l_a, k_phi, qi, dqi, qw)
+    elif mode == _LUGRE and lugre_on > 0.0:
+        s[6], f_hat = observer_update(kl, s[6], omega)
+        u_comp = r_a * f_hat / k_phi
+    s[8] = u_comp
+    u = u_ctrl + u_comp
+    saturated = False
+    if not math.isfinite(u):
+        u, saturated = 0.0, True
+    elif u > lim:
+        u, saturated = lim, True
+    elif u < -lim:
+        u, saturated = -lim, True
+    s[11] = math.copysign(1.0, u) if saturated else 0.0
+    s[10], s[9] = s[9], u  # u_{k-2} <- u_{k-1} (applied over the period ending at the next sample)
+    return u, u_ctrl, u_comp, error, saturated, fallback
 
 
 class ControlOutput(NamedTuple):
@@ -110,30 +218,44 @@ class PositionController:
         self._c = DiscreteTF(b, a)
         comp = config.compensation
         tau_q = comp.tau_q_model_following if mode == "model_following" else comp.tau_q
-        self._q_current = QFilter(tau_q, self.dt_s)
-        self._q_omega = QFilter(tau_q, self.dt_s)
-        self._q_command = QFilter(tau_q, self.dt_s)
-        self._command_source = config.compensation.u_hat_source == "command"
-        self._fade = math.exp(-self.dt_s / FALLBACK_TAU_S)
+        #: The Q filter's coefficients (current, omega and command share them; their states are in ``state``).
+        self.q_coefficients = QFilter(tau_q, self.dt_s).coefficients
         lf = config.compensation.lugre_factor
         fr = config.friction
-        self._lugre = LuGreObserver(replace(fr, Fc=fr.Fc * lf, Fs=fr.Fs * lf, alpha2=fr.alpha2 * lf), self.dt_s)
-        self._lugre_on = fr.enabled
-        self._wi = config.control.integral_wi
+        #: The LuGre observer's coefficients (its z is in ``state``).
+        self.lugre_coefficients = LuGreObserver(
+            replace(fr, Fc=fr.Fc * lf, Fs=fr.Fs * lf, alpha2=fr.alpha2 * lf), self.dt_s
+        ).coefficients
+        d = self.drive
+        #: The scalars of :func:`controller_step`.
+        self.coefficients = (
+            float(MODES.index(mode)),
+            kp,
+            self.dt_s,
+            self.voltage_limit,
+            self.comp_gain,
+            1.0 if comp.u_hat_source == "command" else 0.0,
+            math.exp(-self.dt_s / FALLBACK_TAU_S),
+            1.0 if fr.enabled else 0.0,
+            config.control.integral_wi,
+            d.R_A,
+            d.L_A,
+            d.K_phi,
+            d.J / d.K_phi,
+        )
+        #: The state vector of :func:`controller_step`.
+        self.state = [0.0] * STATE_SIZE
         self.reset()
+
+    @property
+    def tf(self) -> DiscreteTF:
+        """C(z) = Tustin(H_R H_inv): its coefficients and state."""
+        return self._c
 
     def reset(self) -> None:
         """Forget all filter and integrator states (after a drive restart: no stale integral)."""
         self._c.reset()
-        self._q_current.reset()
-        self._q_omega.reset()
-        self._q_command.reset()
-        self._lugre.reset()
-        self._integral = 0.0
-        self._u_comp = 0.0
-        self._u_prev1 = 0.0  # u_{k-1}: applied over [t_k, t_k+1]
-        self._u_prev2 = 0.0  # u_{k-2}: applied over [t_k-1, t_k], the period that ended at sample k
-        self._last_saturation = 0.0
+        self.state[:] = [0.0] * STATE_SIZE
 
     def step(  # noqa: PLR0917 - one positional float per measured signal, called at 1 kHz
         self,
@@ -154,52 +276,22 @@ class PositionController:
             model_omega: omega_0 of the no-load model [rad/s] (model_following; None if lost).
             model_current: i_A0 of the no-load model [A] (model_following; None if lost).
         """
-        error = reference - theta
-        p_in = self.kp * error
-        mode = self.mode
-        fallback = False
-        if mode == "integral":
-            # Conditional integration: hold the integral while the last output saturated this way.
-            if not (self._last_saturation * error > 0.0):
-                self._integral += self._wi * error * self.dt_s
-            p_in = self.kp * (error + self._integral)
-        u_ctrl = self._c.update(p_in)
-        u_comp = 0.0
-        if mode == "inverse_model":
-            d = self.drive
-            qw, dqw, ddqw = self._q_omega.update(omega)
-            k = d.J / d.K_phi
-            if self._command_source:
-                u_hat = self._q_command.update(self._u_prev2)[0]
-            else:
-                qi, dqi, _ = self._q_current.update(current)
-                u_hat = armature_voltage(d, qi, dqi, qw)
-            u_a0 = armature_voltage(d, k * dqw, k * ddqw, qw)
-            u_comp = self.comp_gain * (u_hat - u_a0)
-        elif mode == "model_following":
-            d = self.drive
-            if model_omega is None or model_current is None:
-                fallback = True
-                u_comp = self._u_comp * self._fade
-            else:
-                # Eq. 9 and Q are linear, so Q[u_hat_A] - Q[u_A0] is eq. 9 applied to the filtered
-                # differences i - i_A0 and omega - omega_0: one filter pass instead of two.
-                qi, dqi, _ = self._q_current.update(current - model_current)
-                qw, _, _ = self._q_omega.update(omega - model_omega)
-                u_comp = self.comp_gain * armature_voltage(d, qi, dqi, qw)
-        elif mode == "lugre_feedforward" and self._lugre_on:
-            f_hat = self._lugre.update(omega)
-            u_comp = self.drive.R_A * f_hat / self.drive.K_phi
-        self._u_comp = u_comp
-        u = u_ctrl + u_comp
-        lim = self.voltage_limit
-        saturated = False
-        if not math.isfinite(u):
-            u, saturated = 0.0, True
-        elif u > lim:
-            u, saturated = lim, True
-        elif u < -lim:
-            u, saturated = -lim, True
-        self._last_saturation = 0.0 if not saturated else math.copysign(1.0, u)
-        self._u_prev2, self._u_prev1 = self._u_prev1, u
-        return ControlOutput(u, u_ctrl, u_comp, error, saturated, fallback)
+        has_model = model_omega is not None and model_current is not None
+        return ControlOutput(
+            *controller_step(
+                self.coefficients,
+                self.q_coefficients,
+                self.lugre_coefficients,
+                self._c.b,
+                self._c.a,
+                self._c.state,
+                self.state,
+                reference,
+                theta,
+                omega,
+                current,
+                model_omega if model_omega is not None else 0.0,
+                model_current if model_current is not None else 0.0,
+                has_model,
+            )
+        )

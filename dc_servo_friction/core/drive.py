@@ -19,6 +19,9 @@ Integration (per control period, voltage held by a zero-order hold, ``substeps``
   |i_A| <= current_limit (ideal current limiter), checked after every sub-step.
 * Without friction the drive is linear and its one-step propagation is exact, so it takes a single
   step per period (the current limit is then checked once per period).
+
+One period is the kernel :func:`drive_step` (:mod:`dc_servo_friction.core.kernel`), which the class
+calls as plain Python and the offline engine's compiled loop calls compiled.
 """
 
 from __future__ import annotations
@@ -29,6 +32,7 @@ from typing import NamedTuple
 import numpy as np
 from scipy.linalg import expm
 
+from dc_servo_friction.core.kernel import check_period, kernel
 from dc_servo_friction.core.lugre import bristle_step, stribeck_coefficients, stribeck_g
 from dc_servo_friction.core.params import DriveParams, FrictionParams
 
@@ -65,6 +69,97 @@ def discretize_linear(drive: DriveParams, damping: float, h: float) -> tuple[tup
     return tuple(tuple(float(x) for x in row) for row in m[:3, :])
 
 
+def drive_coefficients(drive: DriveParams, friction: FrictionParams, dt_s: float, substeps: int) -> tuple[float, ...]:
+    """Return the constants of :func:`drive_step` (all floats, flags as 0.0 / 1.0) for one period dt_s [s].
+
+    Layout: voltage limit [V], current limit [A], external torque [N*m], friction on, sub-steps,
+    h [s], sigma0, sigma1, alpha2, Fc, Fs - Fc, 1 / vs, then rows 0-2 of [Phi | Gamma] without
+    column 0 (theta does not feed back, so that column is (1, 0, 0)).
+    """
+    h = dt_s / substeps
+    fr = stribeck_coefficients(friction) if friction.enabled else (0.0, 0.0, 0.0)
+    damping = friction.alpha2 + friction.sigma1 if friction.enabled else 0.0
+    rows = discretize_linear(drive, damping, h)
+    return (
+        drive.voltage_limit,
+        drive.current_limit,
+        drive.external_torque,
+        1.0 if friction.enabled else 0.0,
+        float(substeps),
+        h,
+        friction.sigma0,
+        friction.sigma1,
+        friction.alpha2,
+        *fr,
+        *(x for row in rows for x in row[1:]),
+    )
+
+
+@kernel
+def drive_step(  # noqa: PLR0917 - kernels take their floats positionally
+    k: tuple[float, ...], th: float, w: float, i: float, z: float, voltage: float
+) -> tuple[float, float, float, float, float, float, bool, bool]:
+    """Advance the drive one control period with ``voltage`` [V] held (clamped to the limit; NaN -> 0 V).
+
+    Args:
+        k: :func:`drive_coefficients`.
+        th: theta [rad] at the start of the period.
+        w: omega [rad/s].
+        i: i_A [A].
+        z: Bristle deflection [rad].
+        voltage: Commanded voltage [V].
+
+    Returns:
+        (theta, omega, i_A, z at the end; mean friction torque over the period [N*m]; applied
+        voltage [V]; voltage limit acted; current limit acted).
+    """
+    (limit, i_max, t_ext, friction_on, substeps, h, sigma0, sigma1, alpha2, fc, dfs, inv_vs,
+     p01, p02, gu0, gt0, p11, p12, gu1, gt1, p21, p22, gu2, gt2) = k  # fmt: skip
+    if not math.isfinite(voltage):
+        voltage = 0.0  # never apply a non-finite voltage: safe state
+    u = voltage
+    vsat = False
+    if u > limit:
+        u, vsat = limit, True
+    elif u < -limit:
+        u, vsat = -limit, True
+    n = int(substeps)
+    # The voltage is held over the period: its contribution to each sub-step is a constant.
+    cu0, cu1, cu2 = gu0 * u, gu1 * u, gu2 * u
+    f_sum = 0.0
+    isat = False
+    if friction_on > 0.0:
+        for _ in range(n):
+            z, z_mean, zdot_mean = bristle_step(z, w, h, sigma0, stribeck_g(w, fc, dfs, inv_vs))
+            # sigma1*omega and alpha2*omega are in the exact linear part; the rest is held.
+            f_bristle = sigma0 * z_mean + sigma1 * zdot_mean
+            t_load = f_bristle - sigma1 * w + t_ext
+            f_sum += f_bristle + alpha2 * w
+            th, w, i = (
+                th + p01 * w + p02 * i + cu0 + gt0 * t_load,
+                p11 * w + p12 * i + cu1 + gt1 * t_load,
+                p21 * w + p22 * i + cu2 + gt2 * t_load,
+            )
+            if i > i_max:
+                i, isat = i_max, True
+            elif i < -i_max:
+                i, isat = -i_max, True
+        f_mean = f_sum / n
+    else:
+        for _ in range(n):
+            th, w, i = (
+                th + p01 * w + p02 * i + cu0 + gt0 * t_ext,
+                p11 * w + p12 * i + cu1 + gt1 * t_ext,
+                p21 * w + p22 * i + cu2 + gt2 * t_ext,
+            )
+            if i > i_max:
+                i, isat = i_max, True
+            elif i < -i_max:
+                i, isat = -i_max, True
+        f_mean = 0.0
+    return th, w, i, z, f_mean, u, vsat, isat
+
+
 class DcDrive:
     """DC drive with optional LuGre friction, advanced one control period at a time."""
 
@@ -83,9 +178,7 @@ class DcDrive:
             dt_s: Control period [s] over which one voltage is held.
             substeps: Sub-steps per period (default ``drive.substeps``).
         """
-        if not (dt_s > 0.0 and math.isfinite(dt_s)):
-            msg = f"dt_s = {dt_s!r} is out of range: expected a finite period > 0 s"
-            raise ValueError(msg)
+        check_period(dt_s)
         n = drive.substeps if substeps is None else int(substeps)
         if n < 1:
             msg = f"substeps = {n!r} is out of range: expected an integer >= 1"
@@ -97,13 +190,8 @@ class DcDrive:
         self.dt_s = dt_s
         self.substeps = n
         self.h = dt_s / n
-        self._stribeck = stribeck_coefficients(friction) if friction.enabled else (0.0, 0.0, 0.0)
-        damping = friction.alpha2 + friction.sigma1 if friction.enabled else 0.0
-        r0, r1, r2 = discretize_linear(drive, damping, self.h)
-        # theta does not feed back, so column 0 of Phi is (1, 0, 0) and is not stored.
-        self._p01, self._p02, self._gu0, self._gt0 = r0[1], r0[2], r0[3], r0[4]
-        self._p11, self._p12, self._gu1, self._gt1 = r1[1], r1[2], r1[3], r1[4]
-        self._p21, self._p22, self._gu2, self._gt2 = r2[1], r2[2], r2[3], r2[4]
+        #: The constants of :func:`drive_step`.
+        self.coefficients = drive_coefficients(drive, friction, dt_s, n)
         self.theta = 0.0
         self.omega = 0.0
         self.current = 0.0
@@ -129,58 +217,13 @@ class DcDrive:
 
     def step(self, voltage: float) -> None:
         """Advance one control period with ``voltage`` [V] held (clamped to the limit; NaN -> 0 V)."""
-        d = self.drive
-        limit = d.voltage_limit
-        if not math.isfinite(voltage):
-            voltage = 0.0  # never apply a non-finite voltage: safe state
-        u = voltage
-        self.voltage_saturated = False
-        if u > limit:
-            u, self.voltage_saturated = limit, True
-        elif u < -limit:
-            u, self.voltage_saturated = -limit, True
-        self.applied_voltage = u
-        i_max = d.current_limit
-        t_ext = d.external_torque
-        h = self.h
-        th, w, i, z = self.theta, self.omega, self.current, self.z
-        p01, p02, p11, p12, p21, p22 = self._p01, self._p02, self._p11, self._p12, self._p21, self._p22
-        gt0, gt1, gt2 = self._gt0, self._gt1, self._gt2
-        # The voltage is held over the period: its contribution to each sub-step is a constant.
-        cu0, cu1, cu2 = self._gu0 * u, self._gu1 * u, self._gu2 * u
-        f_sum = 0.0
-        isat = False
-        fp = self.friction
-        if fp.enabled:
-            sigma0, sigma1, alpha2 = fp.sigma0, fp.sigma1, fp.alpha2
-            fc, dfs, inv_vs = self._stribeck
-            for _ in range(self.substeps):
-                z, z_mean, zdot_mean = bristle_step(z, w, h, sigma0, stribeck_g(w, fc, dfs, inv_vs))
-                # sigma1*omega and alpha2*omega are in the exact linear part; the rest is held.
-                f_bristle = sigma0 * z_mean + sigma1 * zdot_mean
-                t_load = f_bristle - sigma1 * w + t_ext
-                f_sum += f_bristle + alpha2 * w
-                th, w, i = (
-                    th + p01 * w + p02 * i + cu0 + gt0 * t_load,
-                    p11 * w + p12 * i + cu1 + gt1 * t_load,
-                    p21 * w + p22 * i + cu2 + gt2 * t_load,
-                )
-                if i > i_max:
-                    i, isat = i_max, True
-                elif i < -i_max:
-                    i, isat = -i_max, True
-            self.friction_torque = f_sum / self.substeps
-        else:
-            for _ in range(self.substeps):
-                th, w, i = (
-                    th + p01 * w + p02 * i + cu0 + gt0 * t_ext,
-                    p11 * w + p12 * i + cu1 + gt1 * t_ext,
-                    p21 * w + p22 * i + cu2 + gt2 * t_ext,
-                )
-                if i > i_max:
-                    i, isat = i_max, True
-                elif i < -i_max:
-                    i, isat = -i_max, True
-            self.friction_torque = 0.0
-        self.theta, self.omega, self.current, self.z = th, w, i, z
-        self.current_saturated = isat
+        (
+            self.theta,
+            self.omega,
+            self.current,
+            self.z,
+            self.friction_torque,
+            self.applied_voltage,
+            self.voltage_saturated,
+            self.current_saturated,
+        ) = drive_step(self.coefficients, self.theta, self.omega, self.current, self.z, voltage)

@@ -10,10 +10,15 @@ Sampling and hold semantics (identical to the ROS system in both timing modes):
 
 This is the one place that wires the core together; the nodes split the same steps across
 processes and a lock-step ROS run reproduces this engine sample for sample.
+
+Two backends run the same kernels (:mod:`dc_servo_friction.core.kernel`): ``python`` steps the
+classes the nodes use (DcDrive, NoLoadLoop, PositionController), ``compiled`` runs the kernels in
+one numba loop (:mod:`dc_servo_friction.core.compiled`); both give the same samples.
 """
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 from collections.abc import Callable
@@ -21,8 +26,11 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from dc_servo_friction.core import jit
+from dc_servo_friction.core.compiled import ROW as _ROW
 from dc_servo_friction.core.controller import PositionController
 from dc_servo_friction.core.drive import DcDrive
+from dc_servo_friction.core.names import ENGINE_BACKENDS
 from dc_servo_friction.core.noload import NoLoadLoop
 from dc_servo_friction.core.params import Config, FrictionParams
 from dc_servo_friction.core.reference import Trajectory, sample
@@ -47,24 +55,6 @@ SIGNALS: dict[str, str] = {
     "friction_torque": "N*m",
     "saturated": "1",
 }
-
-
-#: Order of the per-sample row the loop records (the other signals come from the trajectory).
-_ROW = (
-    "theta",
-    "omega",
-    "current",
-    "voltage",
-    "u_ctrl",
-    "u_comp",
-    "error",
-    "model_theta",
-    "model_omega",
-    "model_current",
-    "model_voltage",
-    "friction_torque",
-    "saturated",
-)
 
 
 @dataclass
@@ -95,7 +85,17 @@ def scale_of(config: Config) -> float:
 
 def gain_for(config: Config) -> GainDecision:
     """Schedule Kp for this configuration's reference (eq. 11, margins enforced)."""
-    return schedule_gain(config.nominal_drive, config.control, scale_of(config))
+    return _schedule_gain(config.nominal_drive, config.control, scale_of(config))
+
+
+# The margin search costs far more than a compiled run; sweeps and mode comparisons repeat it with
+# the same (frozen, hashable) arguments, and its result is a frozen dataclass.
+_schedule_gain = functools.lru_cache(maxsize=256)(schedule_gain)
+
+
+def default_backend() -> str:
+    """``compiled`` if numba is installed, else ``python``."""
+    return "compiled" if jit.available() else "python"
 
 
 def simulate(
@@ -103,6 +103,7 @@ def simulate(
     progress: Callable[[float], None] | None = None,
     trajectory: Trajectory | None = None,
     plant_friction: FrictionParams | None = None,
+    backend: str | None = None,
 ) -> RunResult:
     """Run one closed-loop experiment.
 
@@ -112,16 +113,55 @@ def simulate(
         trajectory: Reference samples (default: sampled from ``config.reference``).
         plant_friction: The real drive's friction if it differs from ``config.friction``, which
             then is only what the model-based baseline believes (robustness studies).
+        backend: ``compiled`` or ``python`` (:data:`~dc_servo_friction.core.names.ENGINE_BACKENDS`;
+            default :func:`default_backend`).
     """
+    backend = default_backend() if backend is None else backend
+    if backend not in ENGINE_BACKENDS:
+        msg = f"backend = {backend!r} is not allowed: expected one of {', '.join(ENGINE_BACKENDS)}"
+        raise ValueError(msg)
     dt = config.control.dt_s
     traj = trajectory if trajectory is not None else sample(config.reference, config.friction.vs, dt)
     decision = gain_for(config)
     drive = DcDrive(config.drive, config.friction if plant_friction is None else plant_friction, dt)
     model = NoLoadLoop(config, decision.kp)
     ctrl = PositionController(config, decision.kp)
-    uses_model = ctrl.mode == "model_following"
     n = len(traj)
-    refs = traj.position.tolist()
+    meta: dict[str, object] = {"backend": backend}
+    if backend == "compiled":
+        from dc_servo_friction.core import compiled
+
+        def chunk_done(done: int) -> None:
+            if progress is not None:
+                progress(done / n)
+
+        table, wall = compiled.run(
+            traj.position, drive, model, ctrl, chunks=10 if progress else 1, after_chunk=chunk_done
+        )
+        started = compiled.startup()
+        if started is not None:
+            meta.update(jit_startup_s=started.seconds, jit_cache_hit=started.cache_hit)
+    else:
+        table, wall = _python_loop(traj.position.tolist(), drive, model, ctrl, progress)
+    if progress is not None:
+        progress(1.0)
+    signals = {name: table[:, j].copy() for j, name in enumerate(_ROW)}
+    signals["t"] = traj.t.copy()
+    signals["reference"] = traj.position.copy()
+    signals["reference_velocity"] = traj.velocity.copy()
+    return RunResult(config, decision, signals, wall, meta)
+
+
+def _python_loop(
+    refs: list[float],
+    drive: DcDrive,
+    model: NoLoadLoop,
+    ctrl: PositionController,
+    progress: Callable[[float], None] | None,
+) -> tuple[np.ndarray, float]:
+    """The closed loop over the classes (the nodes' code path); returns (rows as in ``ROW``, wall time [s])."""
+    uses_model = ctrl.mode == "model_following"
+    n = len(refs)
     rows: list[tuple[float, ...]] = []
     append = rows.append
     pending = 0.0
@@ -157,14 +197,7 @@ def simulate(
         if progress is not None and (k + 1) % every == 0 and k + 1 < n:
             progress((k + 1) / n)
     wall = time.perf_counter() - start
-    if progress is not None:
-        progress(1.0)
-    table = np.asarray(rows, dtype=float).reshape(n, len(_ROW))
-    signals = {name: table[:, j].copy() for j, name in enumerate(_ROW)}
-    signals["t"] = traj.t.copy()
-    signals["reference"] = traj.position.copy()
-    signals["reference_velocity"] = traj.velocity.copy()
-    return RunResult(config, decision, signals, wall)
+    return np.asarray(rows, dtype=float).reshape(n, len(_ROW)), wall
 
 
 def with_overrides(config: Config, **groups: dict[str, object]) -> Config:

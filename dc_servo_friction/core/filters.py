@@ -2,7 +2,8 @@
 
 All filters here are discretized with the bilinear (Tustin) transform at the control period:
 it maps the stable continuous filters of eqs. 6-7 to stable discrete ones and keeps their DC
-gain. Coefficients are computed once with scipy; the per-sample update uses only floats.
+gain. Coefficients are computed once with scipy; the per-sample updates are kernels
+(:mod:`dc_servo_friction.core.kernel`) over floats and float vectors.
 """
 
 from __future__ import annotations
@@ -13,16 +14,12 @@ from collections.abc import Sequence
 import numpy as np
 from scipy import signal
 
-
-def _check_dt(dt_s: float) -> None:
-    if not (dt_s > 0.0 and math.isfinite(dt_s)):
-        msg = f"dt_s = {dt_s!r} is out of range: expected a finite period > 0 s"
-        raise ValueError(msg)
+from dc_servo_friction.core.kernel import Coefficients, State, check_period, kernel
 
 
 def tustin_tf(num: Sequence[float], den: Sequence[float], dt_s: float) -> tuple[list[float], list[float]]:
     """Return (b, a) of the Tustin discretization of num(s)/den(s), normalised so a[0] = 1."""
-    _check_dt(dt_s)
+    check_period(dt_s)
     bd, ad, _ = signal.cont2discrete((np.asarray(num, float), np.asarray(den, float)), dt_s, method="bilinear")
     b = np.atleast_1d(np.squeeze(bd)).astype(float)
     a = np.atleast_1d(np.squeeze(ad)).astype(float)
@@ -55,24 +52,46 @@ class DiscreteTF:
 
     def update(self, x: float) -> float:
         """Filter one sample."""
-        b, a, s = self.b, self.a, self.state
-        if len(s) == 3:  # the controller's H_R * H_inv: unrolled, it runs twice per period
-            y = b[0] * x + s[0]
-            s[0] = s[1] + b[1] * x - a[1] * y
-            s[1] = s[2] + b[2] * x - a[2] * y
-            s[2] = b[3] * x - a[3] * y
-            return y
-        y = b[0] * x + (s[0] if s else 0.0)
-        n = len(s)
-        for k in range(n - 1):
-            s[k] = s[k + 1] + b[k + 1] * x - a[k + 1] * y
-        if n:
-            s[n - 1] = b[n] * x - a[n] * y
-        return y
+        return tf_update(self.b, self.a, self.state, x)
 
     def dc_gain(self) -> float:
         """Return b(1)/a(1)."""
         return sum(self.b) / sum(self.a)
+
+
+@kernel
+def tf_update(b: Coefficients, a: Coefficients, s: State, x: float) -> float:
+    """Filter one sample x through b(z)/a(z) (transposed direct form II, a[0] = 1); update s in place."""
+    n = len(s)
+    if n == 3:  # the controller's H_R * H_inv: unrolled, it runs twice per period
+        y = b[0] * x + s[0]
+        s[0] = s[1] + b[1] * x - a[1] * y
+        s[1] = s[2] + b[2] * x - a[2] * y
+        s[2] = b[3] * x - a[3] * y
+        return y
+    y = b[0] * x + (s[0] if n > 0 else 0.0)
+    for k in range(n - 1):
+        s[k] = s[k + 1] + b[k + 1] * x - a[k + 1] * y
+    if n > 0:
+        s[n - 1] = b[n] * x - a[n] * y
+    return y
+
+
+@kernel
+def qfilter_update(k: tuple[float, ...], x0: float, x1: float, x: float) -> tuple[float, float, float, float, float]:
+    """One sample of :class:`QFilter` from its coefficients k and state (x0, x1).
+
+    Returns:
+        (next x0, next x1, Q x, s Q x, s^2 Q x).
+    """
+    c00, c01, c10, c11, c20, c21, d0, d1, d2, a00, a01, a10, a11, b0, b1 = k
+    return (
+        a00 * x0 + a01 * x1 + b0 * x,
+        a10 * x0 + a11 * x1 + b1 * x,
+        c00 * x0 + c01 * x1 + d0 * x,
+        c10 * x0 + c11 * x1 + d1 * x,
+        c20 * x0 + c21 * x1 + d2 * x,
+    )
 
 
 class QFilter:
@@ -85,7 +104,7 @@ class QFilter:
 
     def __init__(self, tau_s: float, dt_s: float) -> None:
         """Create the filter at rest with time constant tau_s [s] at period dt_s [s]."""
-        _check_dt(dt_s)
+        check_period(dt_s)
         if not (tau_s > 0.0 and math.isfinite(tau_s)):
             msg = f"compensation.tau_q = {tau_s!r} is out of range: expected a finite time constant > 0 s"
             raise ValueError(msg)
@@ -99,8 +118,8 @@ class QFilter:
         self._b = [float(v) for v in bd[:, 0]]
         self._c = [[float(v) for v in row] for row in cd]
         self._d = [float(v) for v in dd[:, 0]]
-        # The same coefficients flat, for update(): one tuple unpack instead of 25 subscripts.
-        self._k = (*self._c[0], *self._c[1], *self._c[2], *self._d, *self._a[0], *self._a[1], *self._b)
+        #: The same coefficients flat, for :func:`qfilter_update`: one tuple unpack instead of 25 subscripts.
+        self.coefficients = (*self._c[0], *self._c[1], *self._c[2], *self._d, *self._a[0], *self._a[1], *self._b)
         self.x0 = 0.0
         self.x1 = 0.0
 
@@ -114,8 +133,5 @@ class QFilter:
 
     def update(self, x: float) -> tuple[float, float, float]:
         """Filter one sample; return (Q x, s Q x, s^2 Q x) in the input's units per s^0, s^1, s^2."""
-        c00, c01, c10, c11, c20, c21, d0, d1, d2, a00, a01, a10, a11, b0, b1 = self._k
-        x0, x1 = self.x0, self.x1
-        self.x0 = a00 * x0 + a01 * x1 + b0 * x
-        self.x1 = a10 * x0 + a11 * x1 + b1 * x
-        return c00 * x0 + c01 * x1 + d0 * x, c10 * x0 + c11 * x1 + d1 * x, c20 * x0 + c21 * x1 + d2 * x
+        self.x0, self.x1, y, dy, ddy = qfilter_update(self.coefficients, self.x0, self.x1, x)
+        return y, dy, ddy

@@ -7,13 +7,16 @@ g(v)  = Fc + (Fs - Fc) exp(-(v / vs)^2)                (3)
 The bristle equation is stiff (its rate sigma0 |v| / g(v) reaches 1e7 1/s at full speed), so it is
 never integrated with forward Euler. With v frozen over a step h, eq. 1 is linear in z and has the
 exact solution used by :func:`bristle_step`, which is stable and exact for any h. This module is
-the only implementation of eqs. 1-3; the plant and the model-based baseline both call it.
+the only implementation of eqs. 1-3; the plant and the model-based baseline both call it. The
+per-sample functions are kernels (:mod:`dc_servo_friction.core.kernel`): plain Python for the nodes,
+compiled for the offline engine.
 """
 
 from __future__ import annotations
 
 import math
 
+from dc_servo_friction.core.kernel import check_period, kernel
 from dc_servo_friction.core.params import FrictionParams
 
 _expm1 = math.expm1
@@ -25,6 +28,7 @@ def stribeck_coefficients(p: FrictionParams) -> tuple[float, float, float]:
     return p.Fc, p.Fs - p.Fc, 1.0 / p.vs
 
 
+@kernel
 def stribeck_g(v: float, fc: float, dfs: float, inv_vs: float) -> float:
     """Return g(v) [N*m] of eq. 3 from :func:`stribeck_coefficients` (the drive's sub-step loop)."""
     r = v * inv_vs
@@ -43,6 +47,7 @@ def steady_state_friction(v: float, p: FrictionParams) -> float:
     return math.copysign(stribeck(v, p), v) + p.alpha2 * v
 
 
+@kernel
 def bristle_step(z0: float, v: float, h: float, sigma0: float, g: float) -> tuple[float, float, float]:
     """Advance eq. 1 exactly over h [s] with velocity v [rad/s] and g = g(v) [N*m] held.
 
@@ -64,9 +69,37 @@ def bristle_step(z0: float, v: float, h: float, sigma0: float, g: float) -> tupl
     return z0 + dz, z_ss - dz / a_h, dz / h
 
 
+@kernel
+def lugre_force(z: float, zdot: float, v: float, sigma0: float, sigma1: float, alpha2: float) -> float:  # noqa: PLR0917
+    """Return F [N*m] of eq. 2 from z [rad], dz/dt [rad/s], v [rad/s] and the coefficients of eq. 2."""
+    return sigma0 * z + sigma1 * zdot + alpha2 * v
+
+
 def friction_force(z: float, zdot: float, v: float, p: FrictionParams) -> float:
     """Return F [N*m] of eq. 2 from deflection z [rad], dz/dt [rad/s] and velocity v [rad/s]."""
-    return p.sigma0 * z + p.sigma1 * zdot + p.alpha2 * v
+    return lugre_force(z, zdot, v, p.sigma0, p.sigma1, p.alpha2)
+
+
+def observer_coefficients(p: FrictionParams, dt_s: float) -> tuple[float, ...]:
+    """Return (h [s], sigma0, sigma1, alpha2, Fc, Fs - Fc, 1 / vs): the constants of :func:`observer_update`."""
+    return (dt_s, p.sigma0, p.sigma1, p.alpha2, *stribeck_coefficients(p))
+
+
+@kernel
+def observer_update(k: tuple[float, ...], z: float, v: float) -> tuple[float, float]:
+    """Advance eqs. 1-3 one period h with v [rad/s] held from bristle state z [rad].
+
+    Args:
+        k: :func:`observer_coefficients`.
+        z: Bristle deflection at the start of the period [rad].
+        v: Velocity held over the period [rad/s].
+
+    Returns:
+        (z at the end of the period [rad], mean friction F over the period [N*m]).
+    """
+    h, sigma0, sigma1, alpha2, fc, dfs, inv_vs = k
+    z, z_mean, zdot_mean = bristle_step(z, v, h, sigma0, stribeck_g(v, fc, dfs, inv_vs))
+    return z, lugre_force(z_mean, zdot_mean, v, sigma0, sigma1, alpha2)
 
 
 class LuGreObserver:
@@ -74,11 +107,11 @@ class LuGreObserver:
 
     def __init__(self, params: FrictionParams, dt_s: float) -> None:
         """Create the observer for a fixed update period dt_s [s]."""
-        if not (dt_s > 0.0 and math.isfinite(dt_s)):
-            msg = f"dt_s = {dt_s!r} is out of range: expected a finite period > 0 s"
-            raise ValueError(msg)
+        check_period(dt_s)
         self.params = params
         self.dt_s = dt_s
+        #: The constants of :func:`observer_update`.
+        self.coefficients = observer_coefficients(params, dt_s)
         self.z = 0.0
 
     def reset(self) -> None:
@@ -87,6 +120,5 @@ class LuGreObserver:
 
     def update(self, v: float) -> float:
         """Advance one period with velocity v [rad/s] held; return the mean friction over it [N*m]."""
-        p = self.params
-        self.z, z_mean, zdot_mean = bristle_step(self.z, v, self.dt_s, p.sigma0, stribeck(v, p))
-        return friction_force(z_mean, zdot_mean, v, p)
+        self.z, force = observer_update(self.coefficients, self.z, v)
+        return force

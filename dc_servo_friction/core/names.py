@@ -20,5 +20,7 @@ STABILITY_POLICIES: tuple[str, ...] = ("clamp", "refuse")
 TIMING_MODES: tuple[str, ...] = ("realtime", "lockstep")
 #: What the drive does while ``drive/command`` has a second source (``timing.multiple_publishers``).
 MULTIPLE_PUBLISHER_POLICIES: tuple[str, ...] = ("safe_state", "first_wins")
+#: Backends of the offline engine (``dc_servo_friction.core.engine.simulate``).
+ENGINE_BACKENDS: tuple[str, ...] = ("compiled", "python")
 #: rosbag2 storage plugins the recorder and ``simulate --out`` write.
 STORAGES: tuple[str, ...] = ("mcap", "sqlite3")

@@ -47,6 +47,11 @@ class NoLoadLoop:
         self.controller.reset()
         self._pending = 0.0
 
+    @property
+    def pending(self) -> float:
+        """u_A0 [V] computed at the last sample, applied over the next period."""
+        return self._pending
+
     def step(self, reference: float) -> ModelStep:
         """Sample, compute u_A0 for this sample, and advance the model plant one period.
 

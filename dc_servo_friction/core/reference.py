@@ -20,6 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from dc_servo_friction.core.kernel import check_period
 from dc_servo_friction.core.params import ReferenceParams
 
 #: Amplitude of the paper's reference [rad]; fixes the default frequency.
@@ -98,9 +99,7 @@ def evaluate(params: ReferenceParams, vs: float, t: np.ndarray) -> tuple[np.ndar
 
 def sample(params: ReferenceParams, vs: float, dt_s: float) -> Trajectory:
     """Sample the reference at t_k = k dt_s for the run length (last sample at t <= duration)."""
-    if not (dt_s > 0.0 and math.isfinite(dt_s)):
-        msg = f"dt_s = {dt_s!r} is out of range: expected a finite period > 0 s"
-        raise ValueError(msg)
+    check_period(dt_s)
     n = math.floor(duration_s(params, vs) / dt_s + 1e-9) + 1
     t = np.arange(n) * dt_s
     pos, vel = evaluate(params, vs, t)

@@ -26,14 +26,14 @@ from enum import Enum
 
 import numpy as np
 
+from dc_servo_friction.core.kernel import check_period
+
 NS_PER_S = 1_000_000_000
 
 
 def period_ns(dt_s: float) -> float:
     """Control period dt [s] in ns (a float: 1/3 ms is not an integer number of ns)."""
-    if not (dt_s > 0.0 and math.isfinite(dt_s)):
-        msg = f"dt_s = {dt_s!r} is out of range: expected a finite period > 0 s"
-        raise ValueError(msg)
+    check_period(dt_s)
     return dt_s * NS_PER_S
 
 

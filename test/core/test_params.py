@@ -336,3 +336,26 @@ def test_load_config_file_missing_or_unreadable_names_the_file(tmp_path: Path) -
     with pytest.raises(ConfigError) as info2:
         load_config_file(tmp_path)  # a directory: unreadable as a file even for root
     assert_names(info2, str(tmp_path), "cannot read")
+
+
+def test_every_period_check_is_the_one_check() -> None:
+    import inspect
+
+    from dc_servo_friction.core import drive, filters, kernel, lugre, reference, timing
+
+    message = r"dt_s = 0.0 is out of range: expected a finite period > 0 s"
+    for call in (
+        lambda: kernel.check_period(0.0),
+        lambda: drive.DcDrive(DriveParams(), FrictionParams(), 0.0),
+        lambda: filters.QFilter(1e-3, 0.0),
+        lambda: filters.tustin_tf([1.0], [1.0, 1.0], 0.0),
+        lambda: lugre.LuGreObserver(FrictionParams(), 0.0),
+        lambda: reference.sample(ReferenceParams(), 1e-3, 0.0),
+        lambda: timing.period_ns(0.0),
+    ):
+        with pytest.raises(ValueError, match=message):
+            call()
+    for module in (drive, filters, lugre, reference, timing):
+        assert "math.isfinite(dt_s)" not in inspect.getsource(module), module.__name__
+    with pytest.raises(ValueError, match="dt_s = nan"):
+        kernel.check_period(math.nan)
