@@ -60,6 +60,8 @@ setup(
     # Runtime dependencies are declared in package.xml (rosdep, colcon) and pinned in requirements.txt (pip);
     # none here, so that a pip install never pulls unpinned versions beside the pinned ones.
     install_requires=[],
+    # `dc-servo sweep --scheduler`: the Dask versions requirements-dev.txt pins and the tests run.
+    extras_require={"cluster": ["dask==2026.8.0", "distributed==2026.8.0"]},
     zip_safe=True,
     maintainer=MANIFEST.findtext("maintainer", "").strip(),
     maintainer_email=MANIFEST.find("maintainer").get("email", ""),
