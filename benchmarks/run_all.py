@@ -241,6 +241,19 @@ def main(argv: list[str] | None = None) -> int:
         1800,
     )
     parts.append("## Offline engine\n\n" + md.read_text(encoding="utf-8"))
+    sweep_md = ROOT / "out" / "bench-sweep.md"
+    run(
+        [
+            python,
+            "benchmarks/bench_sweep.py",
+            "--markdown",
+            str(sweep_md),
+            "--json",
+            str(ROOT / "out" / "bench-sweep.json"),
+        ],
+        1800,
+    )
+    parts.append(sweep_md.read_text(encoding="utf-8"))
     parts.append(figures(python))
     if not args.skip_ros:
         parts.append(ros_section(python, args.ros_duration, args.repeats, args.rt_priority))

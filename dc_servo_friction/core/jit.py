@@ -42,8 +42,10 @@ def _sources_stamp(paths: tuple[str, ...]) -> str:
 def _install_locator() -> None:
     from numba.core import caching
 
-    class KernelSourcesLocator(caching.InTreeCacheLocator):
-        """numba's in-tree locator with a stamp over every kernel module (see the module docstring)."""
+    class KernelSourcesStamp:
+        """Stamp a cache with every kernel module and take only this package's functions."""
+
+        _py_file: str
 
         def get_source_stamp(self) -> str:
             modules = {inspect.getfile(fn) for fn in kernels()} | {self._py_file}
@@ -53,9 +55,16 @@ def _install_locator() -> None:
         def from_function(cls, py_func: Callable[..., Any], py_file: str) -> Any:
             if not py_func.__module__.startswith("dc_servo_friction."):
                 return None
-            return super().from_function(py_func, py_file)  # type: ignore[no-untyped-call]
+            return super().from_function(py_func, py_file)  # type: ignore[misc]
 
-    caching.CacheImpl._locator_classes.insert(0, KernelSourcesLocator)
+    # NUMBA_CACHE_DIR first (as numba does), else next to the sources; numba's own locators after these.
+    class UserDirLocator(KernelSourcesStamp, caching.UserProvidedCacheLocator):
+        pass
+
+    class InTreeLocator(KernelSourcesStamp, caching.InTreeCacheLocator):
+        pass
+
+    caching.CacheImpl._locator_classes[:0] = [UserDirLocator, InTreeLocator]
 
 
 @cache

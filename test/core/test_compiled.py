@@ -7,9 +7,12 @@ PositionController (the classes the nodes run) through the same kernel functions
 from __future__ import annotations
 
 import inspect
+import json
 import math
+import os
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -116,3 +119,20 @@ def test_nodes_and_classes_do_not_import_numba() -> None:
         "assert 'numba' not in sys.modules, 'numba imported'\n"
     )
     subprocess.run([sys.executable, "-c", code], check=True, timeout=300)
+
+
+def test_numba_cache_dir_is_honoured_and_a_second_process_loads_the_cache(tmp_path: Path) -> None:
+    code = (
+        "import json\n"
+        "from dc_servo_friction.core.engine import simulate\n"
+        "from dc_servo_friction.core.params import Config\n"
+        "print(json.dumps(simulate(Config()).meta))\n"
+    )
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path)}
+    runs = [
+        json.loads(subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True,
+                                  timeout=600).stdout.strip().splitlines()[-1])
+        for _ in range(2)
+    ]  # fmt: skip
+    assert [r["jit_cache_hit"] for r in runs] == [False, True]
+    assert any(tmp_path.rglob("*.nbi"))
