@@ -94,6 +94,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--repeats", type=int, default=5, help="runs per mode for the real-time factor (median)")
     args = parser.parse_args(argv)
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+    load = os.getloadavg()
     print("[bench_sweep] start-up ...", file=sys.stderr, flush=True)
     start = startup()
     print("[bench_sweep] real-time factor per mode ...", file=sys.stderr, flush=True)
@@ -103,6 +104,7 @@ def main(argv: list[str] | None = None) -> int:
     two = sweep(args.runs, workers=2)
     dask = dask_overhead(args.runs, two.wall_time_s)
     data = {
+        "load_before": load,
         "startup": start,
         "realtime_factor": rtf,
         "sweep_runs": args.runs,
