@@ -31,15 +31,27 @@ def run_inline(tasks: Sequence[Task]) -> Iterator[Rows]:
         yield run_task(task)
 
 
-def run_pool(tasks: Sequence[Task], workers: int) -> Iterator[Rows]:
-    """Run the tasks on ``workers`` fresh processes, at most ``2 * workers`` submitted at a time.
-
-    Few tasks in flight keep a killed sweep's loss small; a stopped generator cancels the rest.
-    """
+def _context() -> multiprocessing.context.BaseContext:
+    # Forked workers start with what this process has loaded (modules, the compiled loop); spawned ones
+    # (where fork does not exist) import everything again and inherit the environment set here.
+    if "fork" in multiprocessing.get_all_start_methods():
+        return multiprocessing.get_context("fork")
     for name, value in _WORKER_ENV.items():
-        os.environ.setdefault(name, value)  # spawned workers inherit it before they import numpy
-    pending = list(reversed(tasks))
-    with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+        os.environ.setdefault(name, value)
+    return multiprocessing.get_context("spawn")
+
+
+def run_pool(tasks: Sequence[Task], workers: int) -> Iterator[Rows]:
+    """Run the first task here (it loads the compiled loop), the rest on ``workers`` processes forked then.
+
+    At most ``2 * workers`` tasks are submitted at a time, so a killed sweep loses few runs; a stopped
+    generator cancels the rest.
+    """
+    if not tasks:
+        return
+    yield run_task(tasks[0])
+    pending = list(reversed(tasks[1:]))
+    with ProcessPoolExecutor(max_workers=workers, mp_context=_context()) as pool:
         running: set[Future[Rows]] = set()
         try:
             while pending or running:
