@@ -12,8 +12,8 @@ from __future__ import annotations
 import itertools
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass, field, fields, replace
-from typing import Any
+from dataclasses import Field, dataclass, field, fields, replace
+from typing import Any, ClassVar
 
 from dc_servo_friction.core.schema import SPECS, ConfigError, Value, resolve, validate_value
 
@@ -28,15 +28,34 @@ def _default_tuple(key: str) -> Any:
     return tuple(SPECS[key].default)  # type: ignore[arg-type]
 
 
-def _validate(obj: object, group: str) -> None:
-    for f in fields(obj):  # type: ignore[arg-type]
-        value = getattr(obj, f.name)
-        checked: Any = validate_value(f"{group}.{f.name}", list(value) if isinstance(value, tuple) else value)
-        object.__setattr__(obj, f.name, tuple(checked) if isinstance(value, tuple) else checked)
+class _SchemaGroup:
+    """Base of the parameter groups: ``__post_init__`` checks every field against the schema group.
+
+    A subclass names its schema group in the class statement (``class DriveParams(_SchemaGroup,
+    group="drive")``) and overrides :meth:`_check` for the cross-field rules the schema cannot express.
+    """
+
+    _group: ClassVar[str]
+
+    def __init_subclass__(cls, *, group: str, **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        cls._group = group
+
+    def __post_init__(self) -> None:
+        """Validate every field against the schema (normalising lists to tuples), then the cross-field rules."""
+        for f in fields(self):  # type: ignore[arg-type]
+            value = getattr(self, f.name)
+            key = f"{self._group}.{f.name}"
+            checked: Any = validate_value(key, list(value) if isinstance(value, tuple) else value)
+            object.__setattr__(self, f.name, tuple(checked) if isinstance(value, tuple) else checked)
+        self._check()
+
+    def _check(self) -> None:
+        """Cross-field rules of the group (none by default); raise ConfigError on a violation."""
 
 
 @dataclass(frozen=True)
-class DriveParams:
+class DriveParams(_SchemaGroup, group="drive"):
     """DC drive of eq. 4. Units: R_A [ohm], L_A [H], K_phi [N*m/A], J [kg*m^2], limits [V], [A]."""
 
     R_A: float = _default("drive.R_A")
@@ -47,10 +66,6 @@ class DriveParams:
     current_limit: float = _default("drive.current_limit")
     external_torque: float = _default("drive.external_torque")
     substeps: int = _default("drive.substeps")
-
-    def __post_init__(self) -> None:
-        """Validate every field against the schema."""
-        _validate(self, "drive")
 
     @property
     def Tm(self) -> float:
@@ -74,7 +89,7 @@ class DriveParams:
 
 
 @dataclass(frozen=True)
-class FrictionParams:
+class FrictionParams(_SchemaGroup, group="friction"):
     """LuGre friction of eqs. 1-3. Units: sigma0 [N*m/rad], sigma1, alpha2 [N*m*s/rad], Fc, Fs [N*m], vs [rad/s]."""
 
     enabled: bool = _default("friction.enabled")
@@ -85,26 +100,21 @@ class FrictionParams:
     Fs: float = _default("friction.Fs")
     vs: float = _default("friction.vs")
 
-    def __post_init__(self) -> None:
-        """Validate fields; F_S >= F_C (eq. 3)."""
-        _validate(self, "friction")
+    def _check(self) -> None:
+        """F_S >= F_C (eq. 3)."""
         if self.Fs < self.Fc:
             msg = f"friction.Fs = {self.Fs!r} is out of range: expected Fs >= friction.Fc = {self.Fc!r} N*m"
             raise ConfigError(msg)
 
 
 @dataclass(frozen=True)
-class NominalParams:
+class NominalParams(_SchemaGroup, group="nominal"):
     """Controller's view of the drive as factors of the true values (model error studies)."""
 
     R_A_factor: float = _default("nominal.R_A_factor")
     L_A_factor: float = _default("nominal.L_A_factor")
     K_phi_factor: float = _default("nominal.K_phi_factor")
     J_factor: float = _default("nominal.J_factor")
-
-    def __post_init__(self) -> None:
-        """Validate every field against the schema."""
-        _validate(self, "nominal")
 
     def apply(self, drive: DriveParams) -> DriveParams:
         """Return the drive as the controller believes it to be."""
@@ -118,7 +128,7 @@ class NominalParams:
 
 
 @dataclass(frozen=True)
-class ControlParams:
+class ControlParams(_SchemaGroup, group="control"):
     """Position controller of eqs. 6, 7, 11. Units: rate_hz [Hz], T_F [s], Kp [V/rad], Kp_xd [V]."""
 
     rate_hz: float = _default("control.rate_hz")
@@ -134,9 +144,8 @@ class ControlParams:
     min_phase_margin_deg: float = _default("control.min_phase_margin_deg")
     integral_wi: float = _default("control.integral_wi")
 
-    def __post_init__(self) -> None:
-        """Validate fields; the look-up table has matching, strictly increasing scales."""
-        _validate(self, "control")
+    def _check(self) -> None:
+        """The look-up table has matching, strictly increasing scales."""
         xd, gain = self.Kp_table_xd, self.Kp_table_gain
         if len(xd) != len(gain):
             msg = f"control.Kp_table_gain has {len(gain)} entries: expected as many as control.Kp_table_xd ({len(xd)})"
@@ -152,7 +161,7 @@ class ControlParams:
 
 
 @dataclass(frozen=True)
-class CompensationParams:
+class CompensationParams(_SchemaGroup, group="compensation"):
     """Friction compensation of eqs. 9-10 and the baselines. tau_q [s]; gain, lugre_factor [-]; u_hat_source."""
 
     mode: str = _default("compensation.mode")
@@ -162,13 +171,9 @@ class CompensationParams:
     gain: float = _default("compensation.gain")
     lugre_factor: float = _default("compensation.lugre_factor")
 
-    def __post_init__(self) -> None:
-        """Validate every field against the schema."""
-        _validate(self, "compensation")
-
 
 @dataclass(frozen=True)
-class ReferenceParams:
+class ReferenceParams(_SchemaGroup, group="reference"):
     """Reference trajectory. amplitude [rad], frequency [Hz] (0 = paper's), duration [s] (0 = periods/f)."""
 
     name: str = _default("reference.name")
@@ -177,20 +182,19 @@ class ReferenceParams:
     periods: float = _default("reference.periods")
     duration: float = _default("reference.duration")
 
-    def __post_init__(self) -> None:
-        """Validate every field against the schema."""
-        _validate(self, "reference")
-
 
 @dataclass(frozen=True)
-class AnalysisParams:
+class AnalysisParams(_SchemaGroup, group="analysis"):
     """Analysis thresholds. stuck_velocity [rad/s]."""
 
     stuck_velocity: float = _default("analysis.stuck_velocity")
 
-    def __post_init__(self) -> None:
-        """Validate every field against the schema."""
-        _validate(self, "analysis")
+
+def _group_class(group_field: Field[Any]) -> type[_SchemaGroup]:
+    """The parameter class of one of :class:`Config`'s fields (its ``default_factory``)."""
+    factory = group_field.default_factory
+    assert isinstance(factory, type) and issubclass(factory, _SchemaGroup), group_field.name
+    return factory
 
 
 @dataclass(frozen=True)
@@ -215,20 +219,14 @@ class Config:
             group, _, name = key.partition(".")
             if group in known:  # node-only groups (timing.*, recorder.*) are not part of the experiment
                 groups.setdefault(group, {})[name] = tuple(value) if isinstance(value, list) else value
-        return Config(
-            drive=DriveParams(**groups["drive"]),  # type: ignore[arg-type]
-            friction=FrictionParams(**groups["friction"]),  # type: ignore[arg-type]
-            nominal=NominalParams(**groups["nominal"]),  # type: ignore[arg-type]
-            control=ControlParams(**groups["control"]),  # type: ignore[arg-type]
-            compensation=CompensationParams(**groups["compensation"]),  # type: ignore[arg-type]
-            reference=ReferenceParams(**groups["reference"]),  # type: ignore[arg-type]
-            analysis=AnalysisParams(**groups["analysis"]),  # type: ignore[arg-type]
-        )
+        built: dict[str, Any] = {f.name: _group_class(f)(**groups[f.name]) for f in fields(Config)}
+        return Config(**built)
 
     def to_values(self) -> dict[str, Value]:
         """Return the dotted-key form (the inverse of :meth:`from_values`)."""
         out: dict[str, Value] = {}
-        for group_name in ("drive", "friction", "nominal", "control", "compensation", "reference", "analysis"):
+        for group_field in fields(self):
+            group_name = group_field.name
             group = getattr(self, group_name)
             for f in fields(group):
                 value = getattr(group, f.name)
