@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
+import signal
 import sys
 from collections.abc import Sequence
 
@@ -43,8 +45,30 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+#: Exit code when the reader of stdout goes away, as for a process ended by SIGPIPE (``yes | head``).
+EXIT_BROKEN_PIPE = 128 + signal.SIGPIPE
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of `dc-servo`; returns the exit code."""
+    """Entry point of `dc-servo`; returns the exit code.
+
+    When the reader of stdout goes away (``dc-servo params | head``), the command ends quietly with
+    :data:`EXIT_BROKEN_PIPE`: no traceback, and whatever it still had to say goes to /dev/null.
+    """
+    try:
+        code = _dispatch(argv)
+        sys.stdout.flush()  # a closed pipe shows here, not in the interpreter's flush at exit
+    except BrokenPipeError:
+        # Python flushes stdout again at exit; point it at /dev/null so that flush cannot fail too.
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+        return EXIT_BROKEN_PIPE
+    return code
+
+
+def _dispatch(argv: Sequence[str] | None) -> int:
+    """Parse the arguments and run the subcommand."""
     parser = build_parser()
     args = parser.parse_args(argv)
     if not getattr(args, "command", None):
