@@ -249,3 +249,38 @@ def wait_until(predicate: Callable[[], bool], timeout: float, what: str, poll: f
             msg = f"timed out after {timeout:g} s waiting for {what}"
             raise AssertionError(msg)
         time.sleep(poll)
+
+
+#: The parameter file every node of :func:`start_all_and_sigint` reads.
+CONFIG = Path(__file__).resolve().parent.parent / "config" / "dc_servo.yaml"
+
+
+def start_all_and_sigint(commands: dict[str, list[str]], env: dict[str, str], tmp: Path) -> None:
+    """Start every executable at once, each alone in a domain of its own; then SIGINT them."""
+    procs = {}
+    for exe, cmd in commands.items():
+        env = {**env, "ROS_DOMAIN_ID": str(fresh_domain())}
+        extra = ["-p", f"output:={tmp / 'bag'}"] if exe == "recorder" else []
+        err = (tmp / f"{exe}.err").open("wb")
+        out = (tmp / f"{exe}.out").open("wb")
+        args = [*cmd, "--ros-args", "--params-file", str(CONFIG), "-p", "timing.peer_log_period:=0.5", *extra]
+        procs[exe] = subprocess.Popen(args, env=env, stdout=out, stderr=err, stdin=subprocess.DEVNULL)
+
+    def text(exe: str) -> str:
+        return (tmp / f"{exe}.err").read_text(errors="replace") + (tmp / f"{exe}.out").read_text(errors="replace")
+
+    try:
+        for exe in commands:
+            if exe == "recorder":
+                wait_until(lambda: "recorder" in text("recorder") or procs["recorder"].poll() is not None, 60.0, exe)
+            else:
+                wait_until(lambda e=exe: "waiting for" in text(e) or procs[e].poll() is not None, 60.0, exe)
+            assert procs[exe].poll() is None, f"{exe} exited early:\n{text(exe)}"
+    finally:
+        for p in procs.values():
+            if p.poll() is None:
+                p.send_signal(signal.SIGINT)
+        codes = {exe: p.wait(timeout=20.0) for exe, p in procs.items()}
+    assert codes == dict.fromkeys(commands, 0), {e: text(e)[-1500:] for e, c in codes.items() if c}
+    for exe in commands:
+        assert no_traceback(text(exe)), text(exe)
