@@ -25,6 +25,11 @@ ROOT = Path(__file__).resolve().parent.parent
 FIGURES = ROOT / "docs" / "figures"
 
 
+def rel(path: Path) -> str:
+    """``path`` relative to the checkout: commands run from there, and what they print lands in BENCHMARKS.md."""
+    return str(path.relative_to(ROOT))
+
+
 def machine() -> str:
     """One line describing this machine."""
     cpu = platform.processor() or platform.machine()
@@ -61,7 +66,7 @@ def figures(python: str) -> str:
         "none,inverse_model",
         "--quiet",
         "--out",
-        str(out),
+        rel(out),
     ]
     run(sim, 600)
     ana = [
@@ -69,10 +74,10 @@ def figures(python: str) -> str:
         "-m",
         "dc_servo_friction.cli.main",
         "analyze",
-        str(out / "paper_none"),
-        str(out / "paper_inverse_model"),
+        rel(out / "paper_none"),
+        rel(out / "paper_inverse_model"),
         "--plot",
-        str(FIGURES),
+        rel(FIGURES),
     ]
     res = run(ana, 600)
     pngs = sorted(p.name for p in FIGURES.glob("*.png"))
@@ -88,7 +93,7 @@ def figures(python: str) -> str:
 def _bench_ros(python: str, extra: list[str], tag: str) -> dict[str, Any]:
     out = ROOT / "out" / f"bench-ros-{tag}.json"
     out.unlink(missing_ok=True)
-    cmd = [python, "benchmarks/bench_ros.py", *extra, "--json", str(out)]
+    cmd = [python, "benchmarks/bench_ros.py", *extra, "--json", rel(out)]
     print("[bench] $", " ".join(cmd), file=sys.stderr, flush=True)
     # Exit 1 means a node exited non-zero: a result (its exit code is in the table), not a failed benchmark.
     res = subprocess.run(cmd, cwd=ROOT, check=False, text=True, capture_output=True, timeout=3600)
@@ -186,7 +191,7 @@ def stop_section(python: str, rounds: int, rt_priority: int) -> str:
         out = ROOT / "out" / f"bench-stop-{order}.json"
         cmd = ["benchmarks/bench_stop.py", "--order", order, "--rounds", str(rounds), "--rt-priority", str(rt_priority)]
         print(f"[bench] $ {' '.join(cmd)}", file=sys.stderr)
-        proc = subprocess.run([python, *cmd, "--json", str(out)], cwd=ROOT, capture_output=True, text=True, check=False)
+        proc = subprocess.run([python, *cmd, "--json", rel(out)], cwd=ROOT, capture_output=True, text=True, check=False)
         if not out.exists():
             lines.append(f"| {order} | `{' '.join(cmd)}` | failed: {proc.stderr[-300:]!r} | | |")
             continue
@@ -234,9 +239,9 @@ def main(argv: list[str] | None = None) -> int:
             python,
             "benchmarks/bench_offline.py",
             "--markdown",
-            str(md),
+            rel(md),
             "--json",
-            str(ROOT / "out" / "bench-offline.json"),
+            rel(ROOT / "out" / "bench-offline.json"),
         ],
         1800,
     )
@@ -247,7 +252,7 @@ def main(argv: list[str] | None = None) -> int:
         parts.append(stop_section(python, args.stop_rounds, args.rt_priority))
     parts.append(f"\n_Total time of `make bench`: {time.perf_counter() - started:.0f} s._\n")
     (ROOT / "BENCHMARKS.md").write_text("\n".join(parts), encoding="utf-8")
-    print(f"[bench] wrote {ROOT / 'BENCHMARKS.md'}", file=sys.stderr)
+    print("[bench] wrote BENCHMARKS.md", file=sys.stderr)
     return 0
 
 

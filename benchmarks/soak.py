@@ -95,7 +95,7 @@ def main(argv: list[str] | None = None) -> int:
             out.parent.mkdir(parents=True, exist_ok=True)
             cmd = [
                 sys.executable, "benchmarks/bench_ros.py", "--duration", f"{args.duration:g}", "--skip-lockstep",
-                "--rt-priority", str(args.rt_priority), "--rate-hz", f"{rate:g}", "--json", str(out),
+                "--rt-priority", str(args.rt_priority), "--rate-hz", f"{rate:g}", "--json", str(out.relative_to(ROOT)),
             ]  # fmt: skip
             print("[soak] $", " ".join(cmd[1:]), file=sys.stderr, flush=True)
             subprocess.run(cmd, cwd=ROOT, check=True, capture_output=True, text=True)
