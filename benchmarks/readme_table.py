@@ -1,19 +1,38 @@
-"""Print the README's performance table from the JSON files that `make bench` and `make soak` left in out/.
+"""The README's result tables, made from the JSON files that `make bench` and `make soak` leave in out/.
 
-    .venv/bin/python benchmarks/readme_table.py     # paste the output into README.md, "Performance"
+    .venv/bin/python benchmarks/readme_table.py results        # print one table (results or performance)
+    .venv/bin/python benchmarks/readme_table.py --update       # rewrite both tables in README.md
 
-Every figure comes from those files (medians where a setting ran more than once); nothing is typed in.
+``--update`` replaces what stands between ``<!-- readme_table.py NAME -->`` and ``<!-- /readme_table.py -->``
+in README.md; a table whose JSON files are missing is left as it was. Every figure comes from those files
+(medians where a setting ran more than once); nothing is typed in.
 """
 
 from __future__ import annotations
 
+import argparse
 import json
+import re
 import statistics
 import sys
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-OUT = Path(__file__).resolve().parent.parent / "out"
+ROOT = Path(__file__).resolve().parent.parent
+OUT = ROOT / "out"
+README = ROOT / "README.md"
+#: The title bench_offline.py gives each of its JSON sections.
+COMPENSATION = "1. Compensation per mode and scale (offline engine)"
+ROBUSTNESS = "2. Robustness: wrong controller model, different plant friction (paper reference)"
+#: Words for the modes in the results table.
+MODE_LABELS = {
+    "none": "`none` (the paper's \"without compensation\")",
+    "inverse_model": "`inverse_model`, û_A from the command (**default**)",
+    "model_following": "`model_following`",
+    "integral": "`integral` (PI baseline)",
+    "lugre_feedforward": "`lugre_feedforward` (model-based, exact friction parameters)",
+}
 
 
 def _load(name: str) -> dict[str, Any] | None:
@@ -46,8 +65,32 @@ def _realtime_row(label: str, runs: list[dict[str, Any]]) -> str:
     )
 
 
-def main() -> int:
-    """Print the table (Markdown)."""
+def results_table() -> str | None:
+    """The offline result per mode on the paper reference (out/bench-offline.json), or None without it."""
+    off = _load("bench-offline.json")
+    if not off:
+        return None
+    paper = [r for r in off[COMPENSATION] if r["reference"] == "paper"]
+    literal = next(
+        r for r in off[ROBUSTNESS] if r["case"] == "nominal" and r.get("u_hat_source") == "measured"
+    )
+    lines = [
+        f"| paper reference (A = {paper[0]['amplitude_rad']:g} rad, Kp = {paper[0]['kp']:.3g} V/rad) "
+        "| RMS error [rad] | vs none |",
+        "| --- | --- | --- |",
+    ]
+    for r in paper:
+        lines.append(f"| {MODE_LABELS[r['mode']]} | {r['rms_error_rad']:.2e} | {r['ratio_vs_none']:.1f}× |")
+        if r["mode"] == "inverse_model":
+            lines.append(
+                f"| `inverse_model`, û_A from the measured current (the paper's literal eq. 9) | "
+                f"{literal['rms_error_rad']:.2e} | {literal['ratio']:.1f}× |"
+            )
+    return "\n".join(lines)
+
+
+def performance_table() -> str | None:
+    """The timing figures of the ROS system and the offline engine, or None without any JSON file."""
     lines = ["| what | measured (median) | target | |", "|---|---|---|---|"]
     off = _load("bench-offline.json")
     if off:
@@ -104,7 +147,42 @@ def main() -> int:
             f"RSS growth {worst} {growth[worst]} %; {missing:.1f} % of the samples missing, all counted | "
             f"RSS growth ≤ 5 % | {_verdict(ok)} |"
         )
-    print("\n".join(lines))
+    return "\n".join(lines) if len(lines) > 2 else None
+
+
+TABLES: dict[str, Callable[[], str | None]] = {"results": results_table, "performance": performance_table}
+
+
+def update(readme: Path) -> list[str]:
+    """Rewrite the marked tables of ``readme`` whose JSON files exist; return the names rewritten."""
+    text = readme.read_text(encoding="utf-8")
+    done = []
+    for name, make in TABLES.items():
+        table = make()
+        pattern = re.compile(rf"(<!-- readme_table.py {name} -->\n).*?(\n<!-- /readme_table.py -->)", re.S)
+        found = pattern.search(text)
+        if table is None or found is None:
+            continue
+        text = text[: found.end(1)] + table + text[found.start(2) :]
+        done.append(name)
+    readme.write_text(text, encoding="utf-8")
+    return done
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Print one table, or rewrite README.md's tables with ``--update``."""
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("table", nargs="?", choices=sorted(TABLES), help="the table to print")
+    parser.add_argument("--update", action="store_true", help="rewrite the marked tables in README.md")
+    args = parser.parse_args(argv)
+    if args.update:
+        print(f"readme_table: rewrote {', '.join(update(README)) or 'nothing (no JSON in out/)'}", file=sys.stderr)
+        return 0
+    table = TABLES[args.table or "performance"]()
+    if table is None:
+        print(f"readme_table: no JSON in {OUT.relative_to(ROOT)}/ for the {args.table} table", file=sys.stderr)
+        return 1
+    print(table)
     return 0
 
 

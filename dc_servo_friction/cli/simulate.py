@@ -146,6 +146,7 @@ def run(args: argparse.Namespace) -> int:
     if out_dir is not None:
         print(f"bags written to {out_dir}/")
     if args.json:
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         Path(args.json).write_text(json.dumps(rows, indent=2) + "\n", encoding="utf-8")
     if diverged:
         print("dc-servo simulate: a run produced non-finite errors (diverged)", file=sys.stderr)
