@@ -2,9 +2,11 @@
 
     .venv/bin/python benchmarks/readme_table.py results        # print one table (results or performance)
     .venv/bin/python benchmarks/readme_table.py --update       # rewrite both tables in README.md
+    .venv/bin/python benchmarks/readme_table.py --update results   # only this one
 
 ``--update`` replaces what stands between ``<!-- readme_table.py NAME -->`` and ``<!-- /readme_table.py -->``
-in README.md; a table whose JSON files are missing is left as it was. Every figure comes from those files
+in README.md; a table whose JSON files are missing is left as it was. Rewrite the performance table only
+after a whole `make bench` and `make soak`: it has one row per JSON file found. Every figure comes from those files
 (medians where a setting ran more than once); nothing is typed in.
 """
 
@@ -153,12 +155,12 @@ def performance_table() -> str | None:
 TABLES: dict[str, Callable[[], str | None]] = {"results": results_table, "performance": performance_table}
 
 
-def update(readme: Path) -> list[str]:
-    """Rewrite the marked tables of ``readme`` whose JSON files exist; return the names rewritten."""
+def update(readme: Path, names: list[str]) -> list[str]:
+    """Rewrite the marked tables ``names`` of ``readme`` whose JSON files exist; return the names rewritten."""
     text = readme.read_text(encoding="utf-8")
     done = []
-    for name, make in TABLES.items():
-        table = make()
+    for name in names:
+        table = TABLES[name]()
         pattern = re.compile(rf"(<!-- readme_table.py {name} -->\n).*?(\n<!-- /readme_table.py -->)", re.S)
         found = pattern.search(text)
         if table is None or found is None:
@@ -172,11 +174,12 @@ def update(readme: Path) -> list[str]:
 def main(argv: list[str] | None = None) -> int:
     """Print one table, or rewrite README.md's tables with ``--update``."""
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("table", nargs="?", choices=sorted(TABLES), help="the table to print")
-    parser.add_argument("--update", action="store_true", help="rewrite the marked tables in README.md")
+    parser.add_argument("table", nargs="?", choices=sorted(TABLES), help="the table to print (or to update)")
+    parser.add_argument("--update", action="store_true", help="rewrite the marked table(s) in README.md")
     args = parser.parse_args(argv)
     if args.update:
-        print(f"readme_table: rewrote {', '.join(update(README)) or 'nothing (no JSON in out/)'}", file=sys.stderr)
+        done = update(README, [args.table] if args.table else list(TABLES))
+        print(f"readme_table: rewrote {', '.join(done) or 'nothing (no JSON in out/)'}", file=sys.stderr)
         return 0
     table = TABLES[args.table or "performance"]()
     if table is None:
