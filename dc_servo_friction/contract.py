@@ -2,7 +2,9 @@
 
 Every topic carries messages stamped with the sample time t_k they belong to. JointState topics
 name one joint, :data:`JOINT_NAME`. Names are relative, so ``--ros-args -r __ns:=/axis1`` runs a
-second axis.
+second axis; the exceptions are :data:`ABSOLUTE_TOPICS` (``/clock``, ``/diagnostics``), which ROS tools
+expect at the root whatever the node's namespace (a diagnostics status names its node fully qualified,
+so the statuses of several axes aggregate on one topic).
 """
 
 from __future__ import annotations
@@ -127,3 +129,12 @@ def message_class(msgtype: str) -> Any:
     except (ImportError, AttributeError, ValueError):
         msg = f"message type {msgtype!r} is not available in this installation"
         raise UnknownMessageTypeError(msg) from None
+
+
+#: Contract topics published and subscribed at the root of the graph, never under a node's namespace.
+ABSOLUTE_TOPICS = frozenset({"clock", "diagnostics"})
+
+
+def topic_path(name: str) -> str:
+    """The name a node uses for contract topic ``name``: ``/name`` for :data:`ABSOLUTE_TOPICS`, else relative."""
+    return f"/{name}" if name in ABSOLUTE_TOPICS else name

@@ -19,7 +19,7 @@ from dc_servo_friction.bag.errors import BagError
 from dc_servo_friction.bag.reader import read_raw, resolve_bag
 from dc_servo_friction.bag.records import RawBag, TopicSummary
 from dc_servo_friction.bag.run_data import RunData
-from dc_servo_friction.contract import JOINT_TOPICS, TOPIC_BY_NAME
+from dc_servo_friction.contract import ABSOLUTE_TOPICS, JOINT_TOPICS, TOPIC_BY_NAME
 
 #: Aligned signal -> (contract topic, JointState field). Names as in core.engine.SIGNALS.
 SIGNAL_SOURCES: dict[str, tuple[str, str]] = {
@@ -95,8 +95,8 @@ def _assemble(
         full = f"{ns}/{name}"
         if full in raw.topics:
             by_contract[name] = full
-        elif name == "clock" and "/clock" in raw.topics:
-            by_contract[name] = "/clock"
+        elif name in ABSOLUTE_TOPICS and f"/{name}" in raw.topics:
+            by_contract[name] = f"/{name}"
     counts = {name: len(raw.messages.get(full, [])) for name, full in by_contract.items()}
     missing = [name for name in require if counts.get(name, 0) == 0]
     if missing:

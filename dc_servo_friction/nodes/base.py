@@ -18,7 +18,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 
-from dc_servo_friction.contract import JOINT_STATE_FIELDS, timing_report_line
+from dc_servo_friction.contract import JOINT_STATE_FIELDS, timing_report_line, topic_path
 from dc_servo_friction.core.params import Config
 from dc_servo_friction.core.schema import SPECS, ConfigError, Value, keys_for_node
 from dc_servo_friction.core.timing import NS_PER_S, Gate, StampGate, Stats, TimingParams
@@ -64,7 +64,7 @@ class ServoNode(Node):
         self.stats: dict[str, Stats] = {}
         self.samples = 0  # samples handled (achieved rate)
         self._data_publishers: list[tuple[str, Any]] = []
-        self._diag_pub = self.create_publisher(DiagnosticArray, "diagnostics", 10)
+        self._diag_pub = self.create_publisher(DiagnosticArray, topic_path("diagnostics"), 10)
         self._diag_last_ns = time.monotonic_ns()
         self._diag_last_samples = 0
         self._log_last_ns = 0

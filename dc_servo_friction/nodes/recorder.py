@@ -2,8 +2,9 @@
 
 ``ros2 run dc_servo_friction recorder --ros-args --params-file run.yaml -p recorder.output:=out/bag``
 
-Subscribes to every topic of :data:`dc_servo_friction.contract.TOPICS` (``clock`` as ``/clock``)
-with ``raw=True``; each callback hands the CDR bytes, unchanged, to
+Subscribes to every topic of :data:`dc_servo_friction.contract.TOPICS` (``clock`` and ``diagnostics``
+absolute: :func:`~dc_servo_friction.contract.topic_path`) with ``raw=True``; each callback hands the CDR
+bytes, unchanged, to
 :class:`~dc_servo_friction.bag.recording.BagRecorder`, whose one writer thread owns the
 rosbags writer. Connections are created on a topic's first message, with the type definition of
 the Jazzy typestore and the publishers' offered QoS profiles. The log time of each message is the
@@ -52,7 +53,7 @@ from rclpy.qos import QoSProfile
 from dc_servo_friction.bag.errors import BagError
 from dc_servo_friction.bag.metadata import custom_data_for, utc_now_iso
 from dc_servo_friction.bag.recording import BagRecorder
-from dc_servo_friction.contract import TOPICS, message_class
+from dc_servo_friction.contract import TOPICS, message_class, topic_path
 from dc_servo_friction.core.schema import ConfigError, Value, group_values
 from dc_servo_friction.nodes.base import ServoNode
 from dc_servo_friction.nodes.messages import data_qos
@@ -154,7 +155,7 @@ class RecorderNode(ServoNode):
         self._qos_known: dict[str, list[Any]] = {}
         self._subs: list[Any] = []
         for topic in TOPICS:
-            name = "/clock" if topic.name == "clock" else topic.name
+            name = topic_path(topic.name)
             # Diagnostics and clock too: their publishers keep less, and a deep reader costs nothing.
             qos = data_qos()
             resolved = self.resolve_topic_name(name)
