@@ -56,6 +56,7 @@ setup(
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),
         (f"share/{PACKAGE}/config", sorted(glob("config/*.yaml"))),
+        (f"share/{PACKAGE}/launch", sorted(glob("launch/*.launch.py"))),
     ],
     # Runtime dependencies are declared in package.xml (rosdep, colcon) and pinned in requirements.txt (pip);
     # none here, so that a pip install never pulls unpinned versions beside the pinned ones.

@@ -22,3 +22,5 @@ TIMING_MODES: tuple[str, ...] = ("realtime", "lockstep")
 MULTIPLE_PUBLISHER_POLICIES: tuple[str, ...] = ("safe_state", "first_wins")
 #: rosbag2 storage plugins the recorder and ``simulate --out`` write.
 STORAGES: tuple[str, ...] = ("mcap", "sqlite3")
+#: The node executables (and node names) of one axis, in start order.
+NODE_NAMES: tuple[str, ...] = ("drive", "model", "controller", "reference", "recorder")

@@ -37,7 +37,7 @@ CLI = "dc-servo"
 EXECUTABLES = (*NODES, CLI)
 #: exec_depends package.xml must declare (issue 2).
 EXEC_DEPENDS = {"rclpy", "std_msgs", "sensor_msgs", "diagnostic_msgs", "rosgraph_msgs"}
-EXEC_DEPENDS |= {"python3-numpy", "python3-scipy"}
+EXEC_DEPENDS |= {"python3-numpy", "python3-scipy", "launch", "launch_ros", "ament_index_python"}
 #: Seconds an installed executable may take to answer --version/--help on a busy machine.
 RUN_TIMEOUT_S = 60.0
 INSTALLS = ("colcon_install", "pip_prefix")
@@ -172,6 +172,14 @@ def test_ament_marker_manifest_and_config_are_installed(install) -> None:
     source_configs = sorted(path.name for path in (REPO / "config").glob("*.yaml"))
     assert source_configs, "config/ has no *.yaml parameter files (issue 2 ships them in share/<pkg>/config)"
     assert sorted(path.name for path in (share / PACKAGE / "config").glob("*.yaml")) == source_configs
+
+
+def test_launch_file_is_installed_where_ros2_launch_finds_it(install) -> None:
+    share = install.prefix / "share" / PACKAGE / "launch"
+    source = sorted(path.name for path in (REPO / "launch").glob("*.launch.py"))
+    assert "dc_servo.launch.py" in source
+    assert sorted(path.name for path in share.glob("*.launch.py")) == source
+    assert (share / "dc_servo.launch.py").read_bytes() == (REPO / "launch" / "dc_servo.launch.py").read_bytes()
 
 
 def test_ament_index_python_finds_the_package_share_directory(install) -> None:
