@@ -42,11 +42,15 @@ class Cluster:
         env["PYTHONUNBUFFERED"] = "1"
         return env
 
+    def command_prefix(self, exe: str) -> list[str]:
+        """What runs the node's command (nothing here; e.g. ``ip netns exec NS`` in a subclass)."""
+        return []
+
     def start(self, exe: str, params: Mapping[str, Any] | None = None, extra: Sequence[str] = ()) -> NodeProcess:
         """Start one node executable with ``-p`` parameters; stdout and stderr in files of their own."""
         n = sum(1 for p in self.procs if p.name == exe)
         out, err = self.tmp / f"{exe}{n}.out", self.tmp / f"{exe}{n}.err"
-        cmd = [*node_command(exe, self.bin_dir), *ros_args(params or {}), *extra]
+        cmd = [*self.command_prefix(exe), *node_command(exe, self.bin_dir), *ros_args(params or {}), *extra]
         node = NodeProcess(exe, cmd, self.env, out, err_log=err)
         self.procs.append(node)
         return node
