@@ -22,8 +22,8 @@ from dc_servo_friction.core.schema import SPECS, ConfigError, Value, load_config
 #: The ROS package (ament index name) of the executables and of the shipped params file.
 PACKAGE = "dc_servo_friction"
 #: Parameters of the recorder that name its bag and storage (recorder-only, not schema keys).
-RECORDER_OUTPUT = "output"
-RECORDER_STORAGE = "storage"
+RECORDER_OUTPUT = "recorder.output"
+RECORDER_STORAGE = "recorder.storage"
 
 
 @dataclass(frozen=True)

@@ -12,7 +12,10 @@
   ``timing.stop_timeout`` to finish; past it a watchdog (``faulthandler``, a C thread that needs no
   GIL) prints the stacks of every thread and exits 1, so a teardown stuck in the middleware is
   reported and cannot outlive its supervisor. Teardown order: executor shutdown, node destruction,
-  context shutdown. Fast DDS can livelock while a participant is destroyed (docs/fastdds-livelock.md).
+  context shutdown. Fast DDS can livelock while a participant is destroyed (docs/fastdds-livelock.md),
+  most likely when every node is stopped at once (``ros2 launch``'s Ctrl-C): once the node's work is
+  flushed, the teardown has :data:`TEARDOWN_S`, after which the process exits with the node's own
+  code (:mod:`dc_servo_friction.nodes.teardown`), so a livelock never becomes a watchdog exit.
 """
 
 from __future__ import annotations
@@ -34,10 +37,13 @@ from rclpy.utilities import try_shutdown
 
 from dc_servo_friction.core.schema import ConfigError
 from dc_servo_friction.nodes.base import ServoNode
+from dc_servo_friction.nodes.teardown import exit_after
 from dc_servo_friction.rosenv import SUPERVISOR_ENV
 
 #: Exit code of a node refused because of a bad parameter (as the CLI).
 EXIT_CONFIG = 2
+#: Longest middleware teardown [s] after a node's work is flushed; then the process exits with its code.
+TEARDOWN_S = 0.5
 #: prctl(2) option: the signal this process gets when its parent dies.
 PR_SET_PDEATHSIG = 1
 
@@ -179,6 +185,9 @@ def run_node(name: str, factory: Callable[[], ServoNode], argv: list[str] | None
                 node.print_report()
             except Exception as exc:
                 print(f"{name}: cannot print the timing report: {exc}", file=sys.stderr)
+            # The work is flushed (report printed, the recorder's bag closed): a middleware teardown
+            # that livelocks (nodes.teardown) can no longer change the exit code.
+            exit_after(TEARDOWN_S, code)
             # The executor lets go of the node's entities before they are destroyed.
             if executor is not None:
                 executor.shutdown(timeout_sec=1.0)

@@ -36,7 +36,7 @@ def test_plan_starts_four_nodes_without_a_bag_and_five_with_one() -> None:
     assert [n.executable for n in launch_plan(SHIPPED)] == [n for n in NODE_NAMES if n != "recorder"]
     plan = launch_plan(SHIPPED, bag="out/b", storage="sqlite3")
     assert [n.executable for n in plan] == list(NODE_NAMES)
-    assert plan[-1].parameters == {"output": "out/b", "storage": "sqlite3"}
+    assert plan[-1].parameters == {"recorder.output": "out/b", "recorder.storage": "sqlite3"}
     assert [n.executable for n in plan if n.ends_run] == ["reference"]
 
 

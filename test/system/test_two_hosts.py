@@ -110,7 +110,7 @@ def _run(
     ``rt_priority`` > 0 runs the loop's two nodes (drive, controller) under SCHED_FIFO, as `dc-servo run` does.
     """
     try:
-        cluster.start("recorder", {**params, "output": str(bag)})
+        cluster.start("recorder", {**params, "recorder.output": str(bag)})
         for exe in ("model", "controller", "reference", "drive"):
             critical = rt_priority > 0 and exe in ("drive", "controller")
             cluster.start(exe, {**params, "timing.rt_priority": rt_priority} if critical else params)
