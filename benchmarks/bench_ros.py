@@ -33,6 +33,7 @@ import yaml
 
 from dc_servo_friction.cli.common import add_set_option, set_overrides
 from dc_servo_friction.contract import timing_report_in
+from dc_servo_friction.launching import lockstep_peers
 from dc_servo_friction.rosenv import pick_domain_id, ros_env
 from dc_servo_friction.system.plan import STOP_ORDER, add_rt_priority, node_command, params_document
 from dc_servo_friction.system.stop import stop_in_order
@@ -75,7 +76,8 @@ def run_system(  # noqa: PLR0917 - the benchmark's few knobs
         "timing.wait_subscribers": 1 if recorder else 0,
         "control.rate_hz": rate_hz,
     }
-    per_node: dict[str, dict[str, Any]] = {"drive": {"timing.drive_state_subscribers": 4 if recorder else 3}}
+    drive = {"timing.drive_state_subscribers": 4 if recorder else 3, "timing.lockstep_peers": lockstep_peers(names)}
+    per_node: dict[str, dict[str, Any]] = {"drive": drive}
     if recorder:
         per_node["recorder"] = {"recorder.output": str(tmp / f"bag-{mode}"), "recorder.storage": "mcap"}
     if mode == "realtime":  # lock-step with priority would only outrun the recorder (README, "Performance")

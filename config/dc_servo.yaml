@@ -4,8 +4,9 @@
 #   dc-servo simulate --config config/dc_servo.yaml     (dc-servo run --config ... as well)
 #
 # "/**" holds every key of the one schema (dc_servo_friction/core/schema.py; `dc-servo params`
-# lists units, ranges and descriptions); each node declares only the keys it uses (NODE_KEYS there).
-# The per-node sections repeat the node-only parameters (timing.*, recorder.*) only that node uses.
+# lists units, ranges and descriptions); each node declares only the keys it uses (NODE_KEYS there)
+# and ignores the others. There are no per-node sections on purpose: ROS lets a node's own section
+# beat a command-line `-p key:=value`, so with this layout every `-p` wins over this file.
 # Regenerate: python -c "from dc_servo_friction.system.plan import write_default_config as w; w()"
 # test/nodes/test_nodes_config.py checks that this file equals the schema's defaults.
 /**:
@@ -81,38 +82,12 @@
       peer_log_period: 2.0
       diagnostics_period: 1.0
       stop_timeout: 4.0
+      lockstep_peers: controller model reference recorder
+      start_timeout: 120.0
       settle: 0.2
       exit_when_done: true
     recorder:
       output: ''
-      storage: mcap
-      flush_period: 0.1
-      queue_size: 200000
-      discovery_period: 1.0
-drive:
-  ros__parameters:
-    timing:
-      command_timeout: 0.05
-      drive_state_subscribers: 1
-      busy_wait: 5.0e-05
-      clock_divider: 10
-      multiple_publishers: safe_state
-      settle: 0.2
-controller:
-  ros__parameters:
-    timing:
-      model_timeout: 1.0
-model:
-  ros__parameters:
-    timing:
-      model_lead: 2
-reference:
-  ros__parameters:
-    timing:
-      exit_when_done: true
-recorder:
-  ros__parameters:
-    recorder:
       storage: mcap
       flush_period: 0.1
       queue_size: 200000

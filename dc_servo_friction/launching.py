@@ -13,6 +13,7 @@ SIGINT, which the nodes survive (see :mod:`dc_servo_friction.nodes`).
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -67,6 +68,11 @@ class NodeLaunch:
     ends_run: bool = False
 
 
+def lockstep_peers(started: Iterable[str]) -> str:
+    """``timing.lockstep_peers`` for a run of the ``started`` nodes: every one of them but the drive."""
+    return " ".join(n for n in started if n != "drive")
+
+
 def launch_plan(
     params_file: str | Path,
     timing: str = "",
@@ -101,5 +107,7 @@ def launch_plan(
             params[RECORDER_STORAGE] = storage
         if mode == "lockstep" and name != "drive":
             params["use_sim_time"] = True  # the drive publishes the simulation time on /clock
+        if name == "drive":
+            params["timing.lockstep_peers"] = lockstep_peers(names)
         plan.append(NodeLaunch(name, params, ends_run=name == "reference"))
     return plan

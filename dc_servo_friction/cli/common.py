@@ -60,7 +60,7 @@ def config_values(args: argparse.Namespace) -> dict[str, Value]:
     try:
         values: dict[str, Value] = {}
         if getattr(args, "config", None):
-            from_file = load_config_file(Path(args.config))
+            from_file = load_config_file(Path(args.config), refuse_node_sections=True)
             try:
                 Config.from_values(from_file)  # cross-field checks of the file on its own, named by path
             except ConfigError as exc:

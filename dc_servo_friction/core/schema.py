@@ -353,6 +353,24 @@ SCHEMA += (
         read_only=True,
     ),
     ParamSpec(
+        "timing.lockstep_peers",
+        "controller model reference recorder",
+        "",
+        "lockstep drive: the nodes (space-separated names, in the drive's namespace) whose drive/state "
+        "subscription it waits for before sample 0",
+        read_only=True,
+    ),
+    ParamSpec(
+        "timing.start_timeout",
+        120.0,
+        "s",
+        "drive: give up (exit 1, naming the missing peers) when they are not all up after this long",
+        low=0.0,
+        high=86400.0,
+        low_open=True,
+        read_only=True,
+    ),
+    ParamSpec(
         "timing.settle",
         0.2,
         "s",
@@ -449,6 +467,8 @@ NODE_KEYS: dict[str, tuple[str, ...]] = {
         *_LOOP_NODE,
         "timing.command_timeout",
         "timing.drive_state_subscribers",
+        "timing.lockstep_peers",
+        "timing.start_timeout",
         "timing.busy_wait",
         "timing.clock_divider",
         "timing.multiple_publishers",
@@ -664,12 +684,30 @@ def _extract_ros_parameters(data: Mapping[str, Any], node_name: str | None) -> d
     return merged
 
 
-def load_config_file(path: str | Path, node_name: str | None = None) -> dict[str, Value]:
+def _refuse_node_sections(file: Path, data: Mapping[str, Any]) -> None:
+    """Raise ConfigError naming the first per-node section of ``data`` that holds schema keys."""
+    for section, body in data.items():
+        if section == "/**" or not isinstance(body, Mapping):
+            continue
+        keys = [k for k in flatten(body.get("ros__parameters") or {}) if k in SPECS]
+        if keys:
+            msg = (
+                f"{file}: section {section!r} sets {', '.join(keys)} for one node only; this command applies one "
+                "set of values to every node: move them under '/**' (each node uses only the keys it declares)"
+            )
+            raise ConfigError(msg)
+
+
+def load_config_file(
+    path: str | Path, node_name: str | None = None, *, refuse_node_sections: bool = False
+) -> dict[str, Value]:
     """Read a YAML file in ROS parameter-file form (or plain nested form) and validate it.
 
     Only keys of the schema are returned. Per-node sections other than ``/**`` may hold node-only
     parameters (timing, recorder output); those are ignored here unless ``node_name`` selects
-    them, in which case their unknown keys are left for the node to check.
+    them, in which case their unknown keys are left for the node to check. With
+    ``refuse_node_sections`` a per-node section holding schema keys is refused instead (a reader
+    that applies one set of values to every node would otherwise drop them silently).
 
     Raises:
         ConfigError: missing or unreadable file, invalid YAML, unknown key, bad value. The
@@ -697,6 +735,8 @@ def load_config_file(path: str | Path, node_name: str | None = None) -> dict[str
         raise ConfigError(msg)
     is_ros = any(isinstance(v, Mapping) and "ros__parameters" in v for v in data.values())
     if is_ros:
+        if refuse_node_sections:
+            _refuse_node_sections(file, data)
         shared = _extract_ros_parameters({"/**": data.get("/**", {})}, None)
         node_only = _extract_ros_parameters(data, node_name) if node_name else {}
         raw = {**shared, **{k: v for k, v in node_only.items() if k in SPECS}}

@@ -28,7 +28,8 @@ from enum import Enum
 
 import numpy as np
 
-from dc_servo_friction.core.schema import Value, group_values
+from dc_servo_friction.core.names import NODE_NAMES
+from dc_servo_friction.core.schema import ConfigError, Value, group_values
 
 NS_PER_S = 1_000_000_000
 
@@ -140,6 +141,7 @@ class Gate(Enum):
     """Outcome of :meth:`StampGate.check`."""
 
     OK = "ok"
+    DUPLICATE = "duplicate"
     PAST = "past"
     FUTURE = "future"
     RESTART = "restart"
@@ -178,8 +180,10 @@ class StampGate:
         if last is None:
             self.last_ns = stamp
             return Gate.OK
-        if stamp <= last:
-            if stamp < last and stamp < stamp_ns(self.restart_samples, self.dt_s):
+        if stamp == last:
+            return Gate.DUPLICATE  # the same sample offered again (the lock-step drive re-offers)
+        if stamp < last:
+            if stamp < stamp_ns(self.restart_samples, self.dt_s):
                 self._accept(stamp)
                 return Gate.RESTART
             return Gate.PAST
@@ -293,6 +297,8 @@ class TimingParams:
         peer_log_period: Period of the "waiting for" log [s].
         diagnostics_period: Period of the diagnostics topic [s].
         stop_timeout: Longest shutdown before the watchdog ends the process [s].
+        lockstep_peers: Lock-step drive: space-separated names of the nodes it waits for before sample 0.
+        start_timeout: Drive: longest wait for its peers before it gives up [s].
         settle: Drive: discovery settling time after all peers matched [s].
         exit_when_done: Reference: exit 0 after the last sample.
     """
@@ -313,6 +319,8 @@ class TimingParams:
     peer_log_period: float
     diagnostics_period: float
     stop_timeout: float
+    lockstep_peers: str
+    start_timeout: float
     settle: float
     exit_when_done: bool
 
@@ -320,6 +328,22 @@ class TimingParams:
     def lockstep(self) -> bool:
         """True in ``lockstep`` timing mode."""
         return self.mode == "lockstep"
+
+    @property
+    def peers(self) -> tuple[str, ...]:
+        """The node names of ``lockstep_peers``."""
+        return tuple(self.lockstep_peers.replace(",", " ").split())
+
+    def __post_init__(self) -> None:
+        """Refuse a ``lockstep_peers`` entry that is not a node of the system (or is the drive)."""
+        allowed = [n for n in NODE_NAMES if n != "drive"]
+        unknown = [n for n in self.peers if n not in allowed]
+        if unknown:
+            msg = (
+                f"timing.lockstep_peers = {self.lockstep_peers!r}: {', '.join(unknown)} is not a peer of the drive "
+                f"(expected names among {', '.join(allowed)})"
+            )
+            raise ConfigError(msg)
 
     @staticmethod
     def from_values(values: Mapping[str, Value]) -> TimingParams:

@@ -129,6 +129,10 @@ class ServoNode(Node):
     def accept_drive_state(self, msg: JointState, gate: StampGate) -> tuple[int, Gate] | None:
         """Validate one drive/state message (fields, then stamp); drop and count it if it is bad.
 
+        A sample offered again (same stamp as the newest accepted: the lock-step drive re-offers an
+        unanswered sample) is no error: it is counted as ``duplicates`` and handed to
+        :meth:`on_duplicate`.
+
         Returns:
             (stamp [ns], verdict OK or RESTART) for a usable sample, else None (already rejected).
         """
@@ -138,10 +142,17 @@ class ServoNode(Node):
             return None
         stamp = stamp_of(msg)
         verdict = gate.check(stamp)
+        if verdict is Gate.DUPLICATE:
+            self.count("duplicates")
+            self.on_duplicate(stamp)
+            return None
         if verdict is Gate.PAST or verdict is Gate.FUTURE:
             self.reject("drive/state", f"{verdict.value}: stamp {stamp} ns, newest accepted {gate.last_ns} ns")
             return None
         return stamp, verdict
+
+    def on_duplicate(self, stamp: int) -> None:
+        """A drive/state sample stamped ``stamp`` [ns] arrived again (subclasses may answer it again)."""
 
     def reject(self, topic: str, reason: str) -> None:
         """Drop one input message: count it (diagnostics) and log at a limited rate.

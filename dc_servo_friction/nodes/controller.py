@@ -16,6 +16,9 @@ at once, then ``controller/compensation`` (effort u_comp, position = tracking er
   lock-step the controller waits for the model sample (determinism) up to ``timing.model_timeout``,
   then falls back in the same way.
 * A drive restart (stamps back to the first samples) resets the controller: no stale filter state.
+* Lock-step start in any order: a sample offered again (the drive re-offers an unanswered one) is
+  answered again with the same command; a fresh controller starts from sample 0 (a later first
+  sample is dropped for :data:`JOIN_S` while the drive re-offers 0).
 * Inputs with non-finite values, wrong arrays or joint name, or stamps from the past / far future
   are dropped and counted (core.timing.StampGate).
 * Before subscribing to ``drive/state`` the node waits until its command has a subscriber (the
@@ -42,6 +45,8 @@ from dc_servo_friction.nodes.base import ServoNode
 from dc_servo_friction.nodes.messages import check_joint_state, data_qos, joint_state, set_stamp, stamp_of
 from dc_servo_friction.nodes.process import StopFlag, run_node, spin_batch
 
+#: Lock-step: how long [s] a fresh controller waits for sample 0 before it answers a later first sample.
+JOIN_S = 2.0
 #: (omega_0 [rad/s], i_A0 [A]) of one model sample, or None.
 Model = tuple[float, float] | None
 
@@ -64,6 +69,7 @@ class ControllerNode(ServoNode):
         self.pending: deque[tuple[int, int, float, float, float, int]] = deque()
         self.fallback = False
         self.last_k = -1
+        self._first_drop_ns: int | None = None
         self._last_state_ns = time.monotonic_ns()
         self._build(self.config)
         self.get_logger().info(f"{self.ctrl.mode}: {self.decision.describe()}")
@@ -105,8 +111,36 @@ class ControllerNode(ServoNode):
         if self.pending:
             self._drain_pending(time.monotonic_ns())
 
+    def on_duplicate(self, stamp: int) -> None:
+        """A re-offered drive sample that was answered already: answer it again (the answer may be the lost part)."""
+        if self.samples > 0 and stamp_of(self._cmd_msg) == stamp:
+            self.pub_cmd.publish(self._cmd_msg)
+            self.count("answered_again")
+
+    def _waits_for_sample_0(self, msg: JointState, now: int) -> bool:
+        """Lock-step: drop a first sample other than 0 for :data:`JOIN_S` (the drive re-offers 0 meanwhile).
+
+        A reader that matched between the drive's samples 0 and 1 gets 1 first; answering it would
+        start the loop from the wrong sample. Past :data:`JOIN_S` the drive is taken to be running
+        already (this controller was restarted) and the sample is answered.
+        """
+        if not self.lockstep or self.last_k >= 0 or check_joint_state(msg, JOINT_STATE_FIELDS) is not None:
+            return False
+        k = sample_of(stamp_of(msg), self.dt_s)
+        if k <= 0:
+            return False
+        if self._first_drop_ns is None:
+            self._first_drop_ns = now
+        if now - self._first_drop_ns < JOIN_S * NS_PER_S:
+            self.count("waiting_for_sample_0")
+            return True
+        self.get_logger().warning(f"joined a running lock-step drive at sample {k}: this run will not equal offline")
+        return False
+
     def _on_state(self, msg: JointState) -> None:
         t_recv = time.monotonic_ns()
+        if self._waits_for_sample_0(msg, t_recv):
+            return
         accepted = self.accept_drive_state(msg, self.gate)
         if accepted is None:
             return

@@ -10,6 +10,13 @@ friction torque over that period, stamped t_k (the simulated truth, for analysis
   flight (state k+1 is published while the controller may still answer k), which hides one round
   trip per period. ``/clock`` carries the sample time every ``timing.clock_divider`` samples.
   Without a command the plant does not move: lock-step needs no safe state.
+  Start in any order: before sample 0 the drive waits, by node name, for the nodes of
+  ``timing.lockstep_peers`` to subscribe to ``drive/state`` and for the controller to publish
+  ``drive/command``; it logs what is missing every ``timing.peer_log_period`` and gives up (exit 1,
+  one line naming the missing peers) after ``timing.start_timeout``. Discovery is not symmetric (a
+  reader may match the drive's writer after the drive saw it), so a sample unanswered for
+  :data:`REOFFER_S` is published again, with the same stamp, until it is answered; every node
+  ignores a sample it already has (core.timing.Gate.DUPLICATE) and the controller answers it again.
 * ``timing.mode = realtime``: absolute deadlines t0 + k dt on the monotonic clock (drift free);
   the loop sleeps in the executor until ``timing.busy_wait`` before the deadline, then spins without
   sleeping, so a command that arrives just before the deadline is still taken. A whole missed
@@ -29,6 +36,7 @@ from __future__ import annotations
 
 import sys
 import time
+from collections import deque
 from typing import Any
 
 from rosgraph_msgs.msg import Clock
@@ -48,9 +56,13 @@ from dc_servo_friction.core.timing import (
 )
 from dc_servo_friction.nodes.base import ServoNode
 from dc_servo_friction.nodes.messages import check_joint_state, data_qos, joint_state, set_stamp, stamp_of
+from dc_servo_friction.nodes.peers import missing, publishing_nodes, subscribed_nodes
 from dc_servo_friction.nodes.process import StopFlag, run_node
 
 _RING = 4096  # publish times kept for the command latency (4 s at 1 kHz)
+#: Lock-step: an unanswered sample is offered again after this long [s]. Long against a normal answer
+#: (sub-millisecond), so a loaded run rarely repeats one; short against a person starting nodes by hand.
+REOFFER_S = 0.5
 
 
 class DriveNode(ServoNode):
@@ -72,6 +84,8 @@ class DriveNode(ServoNode):
         self._state_msg = joint_state()
         self._friction_msg = joint_state()
         self._clock_msg = Clock()
+        # Lock-step: the samples published but maybe not yet answered (two are in flight), to re-offer.
+        self._in_flight: deque[tuple[int, float, float, float]] = deque(maxlen=2)
         self.k = 0  # next sample to publish
         self.published = -1  # last published sample
         self._pub_ns = [0] * _RING
@@ -110,8 +124,10 @@ class DriveNode(ServoNode):
             self.reject("drive/command", f"future: answers sample {j}, newest published is {self.published}")
             return
         if not self.latch.offer(j, float(msg.effort[0])):
-            what = "duplicate" if j == self.latch.newest_k else "past"
-            self.reject("drive/command", f"{what}: answers sample {j}, already have {self.latch.newest_k}")
+            if j == self.latch.newest_k:  # answered again (a re-offered sample, or a second controller)
+                self.count("duplicate_commands")
+                return
+            self.reject("drive/command", f"past: answers sample {j}, already have {self.latch.newest_k}")
             return
         if self.published - j < _RING:
             self.stat("command_latency").add((now - self._pub_ns[j % _RING]) / NS_PER_S)
@@ -125,6 +141,19 @@ class DriveNode(ServoNode):
         self._pub_ns[k % _RING] = time.monotonic_ns()
         self.published = k
         self.pub_state.publish(m)
+        if self.lockstep:
+            self._in_flight.append((k, p.theta, p.omega, p.current))
+
+    def _reoffer(self) -> None:
+        """Lock-step: publish the unanswered samples again (a peer whose reader matched late gets them now)."""
+        answered = -1 if self.latch.newest_k is None else self.latch.newest_k
+        m = joint_state()
+        for k, theta, omega, current in self._in_flight:
+            if k > answered:
+                set_stamp(m, stamp_ns(k, self.dt_s))
+                m.position, m.velocity, m.effort = [theta], [omega], [current]
+                self.pub_state.publish(m)
+                self.count("reoffered_samples")
 
     def _publish_friction(self, k: int) -> None:
         m = self._friction_msg
@@ -198,20 +227,41 @@ class DriveNode(ServoNode):
         return {"drift_ms": f"{(at - t0 - stamp_ns(k, self.dt_s)) / 1e6:.4f}"}
 
     # ---- loops ------------------------------------------------------------------------------
-    def _wait_for_peers(self, executor: Any, stop: StopFlag) -> None:
+    def _waiting_for(self) -> list[str]:
+        """What the drive still waits for before its first sample (empty: ready)."""
+        what = []
         want = self.timing.drive_state_subscribers
+        n_sub = self.pub_state.get_subscription_count()
+        if n_sub < want:
+            what.append(f"drive/state subscribers {n_sub}/{want}")
+        what += [w for w in self.unmatched_publishers() if not w.startswith("drive/state ")]
+        if self.lockstep:
+            # By name: in lock-step every peer must see sample 0 (the recorder included).
+            seen = subscribed_nodes(self, "drive/state")
+            absent = missing(self.timing.peers, seen)
+            what += [f"{name} (a drive/state subscriber)" for name in absent]
+            if absent and seen:
+                what.append(f"(drive/state subscribers seen: {', '.join(sorted(seen))})")
+            if "controller" not in publishing_nodes(self, "drive/command"):
+                what.append("controller (a drive/command publisher)")
+        elif self.sub_cmd.get_publisher_count() < 1:
+            what.append("a publisher on drive/command (the controller)")
+        return what
+
+    def _wait_for_peers(self, executor: Any, stop: StopFlag) -> bool:
+        """Wait for the peers; False if they were not all up after ``timing.start_timeout`` (logged)."""
         last = 0
+        give_up = time.monotonic_ns() + int(self.timing.start_timeout * NS_PER_S)
         while not stop:
-            what = []
-            n_sub = self.pub_state.get_subscription_count()
-            if n_sub < want:
-                what.append(f"drive/state subscribers {n_sub}/{want}")
-            what += [w for w in self.unmatched_publishers() if not w.startswith("drive/state ")]
-            n_pub = self.sub_cmd.get_publisher_count()
-            if n_pub < 1:
-                what.append("a publisher on drive/command (the controller)")
+            what = self._waiting_for()
             if not what:
                 break
+            if time.monotonic_ns() > give_up:
+                self.get_logger().error(
+                    f"cannot start: after timing.start_timeout = {self.timing.start_timeout:g} s still waiting for "
+                    + "; ".join(what)
+                )
+                return False
             last = self.wait_log(what, last)
             executor.spin_once(timeout_sec=0.05)
         self.publishers_on_command = self.sub_cmd.get_publisher_count()
@@ -219,10 +269,12 @@ class DriveNode(ServoNode):
         while not stop and time.monotonic_ns() < end:
             executor.spin_once(timeout_sec=0.02)
         self.get_logger().info(f"{DRIVE_STARTED} {self.timing.mode} at {self.config.control.rate_hz:g} Hz")
+        return True
 
     def loop(self, executor: Any, stop: StopFlag) -> int:
-        """Wait for the peers, then run the selected timing mode until stopped."""
-        self._wait_for_peers(executor, stop)
+        """Wait for the peers, then run the selected timing mode until stopped (1: peers never came)."""
+        if not self._wait_for_peers(executor, stop):
+            return 1
         self.started_ns = time.monotonic_ns()
         if self.lockstep:
             self._run_lockstep(executor, stop)
@@ -239,9 +291,13 @@ class DriveNode(ServoNode):
             if k > 0 and (self.latch.newest_k is None or self.latch.newest_k < k - 1):
                 waited = time.monotonic_ns()
                 last = waited
+                offered = waited
                 while not stop and (self.latch.newest_k is None or self.latch.newest_k < k - 1):
                     spin(timeout_sec=0.05)
                     now = time.monotonic_ns()
+                    if now - offered > REOFFER_S * NS_PER_S:
+                        offered = now
+                        self._reoffer()
                     if now - waited > 0.5 * NS_PER_S:
                         last = self.wait_log([f"drive/command answering sample {k - 1}"], last)
                         self._housekeeping(now)

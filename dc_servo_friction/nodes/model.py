@@ -6,7 +6,8 @@ critical path by running ``timing.model_lead`` samples ahead: when ``drive/state
 is due, it computes and publishes samples up to k + lead on ``model/state`` (theta_0, omega_0,
 effort i_A0) and ``model/command`` (effort u_A0), all stamped with their own sample time. The
 controller therefore finds model sample k before drive sample k arrives and never waits for it;
-samples 0..lead are published as soon as the node is ready, before the drive's sample 0. In real
+in real time samples 0..lead are published as soon as the node is ready, before the drive's sample
+0 (in lock-step with the drive's sample 0, so a recorder started after the model still gets them). In real
 time the publishing happens ``timing.phase`` of a period after the drive's sample, off the
 critical path (drive -> controller -> drive). It follows the drive as every follower does
 (nodes.follower). A model that cannot keep up in real time (an overloaded machine) publishes at most
@@ -107,8 +108,12 @@ class ModelNode(FollowerNode):
         return what
 
     def joined(self, k: int) -> None:
-        """Joined a running drive: replay 0..k-1 unpublished, publish from k on."""
-        if k >= self.next:
+        """Joined a running drive: real time replays 0..k-1 unpublished and publishes from k on.
+
+        Lock-step publishes from sample 0 whatever the first drive sample: a follower's keep-last-1
+        reader may have skipped the drive's sample 0, and a lock-step run starts at sample 0.
+        """
+        if k >= self.next and not self.timing.lockstep:
             self.publish_floor = k
 
     def restart(self, k: int) -> str:
@@ -119,9 +124,14 @@ class ModelNode(FollowerNode):
         return "no-load loop reset"
 
     def started(self) -> None:
-        """A run starts at sample 0: publish 0..lead now, before the drive's first sample asks for them."""
+        """A run starts at sample 0: in real time publish 0..lead now, before the drive's first sample.
+
+        In lock-step they wait for the drive's sample 0 (the controller waits for them there): the
+        drive starts only once every peer is up, so the recorder, whenever it was started, gets them.
+        """
         self.publish_floor = 0
-        self._advance(self.lead)
+        if not self.timing.lockstep:
+            self._advance(self.lead)
 
     def extra_values(self) -> dict[str, str]:
         """Progress for diagnostics."""

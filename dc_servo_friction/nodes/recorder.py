@@ -53,12 +53,15 @@ from rclpy.qos import QoSProfile
 from dc_servo_friction.bag.errors import BagError
 from dc_servo_friction.bag.metadata import custom_data_for, utc_now_iso
 from dc_servo_friction.bag.recording import BagRecorder
-from dc_servo_friction.contract import TOPICS, message_class, topic_path
+from dc_servo_friction.contract import JOINT_STATE, TOPICS, message_class, topic_path
 from dc_servo_friction.core.schema import ConfigError, Value, group_values
 from dc_servo_friction.nodes.base import ServoNode
 from dc_servo_friction.nodes.messages import data_qos
 from dc_servo_friction.nodes.parameters import plain
 from dc_servo_friction.nodes.process import StopFlag, run_node, spin_batch
+
+#: Bytes of a serialized stamped message holding its header stamp (after the CDR encapsulation header).
+_STAMP_BYTES = slice(4, 12)
 
 _INFINITE_NS = 2**63 - 1
 
@@ -170,8 +173,18 @@ class RecorderNode(ServoNode):
         """A raw callback for one subscription: enqueue, nothing else (QoS looked up once per topic)."""
         offer = self.rec.offer
         known = self._qos_known
+        stamped = msgtype == JOINT_STATE
+        last_stamp = [b""]
 
         def on_message(data: bytes) -> None:
+            if stamped:
+                # A sample offered again (lock-step re-offer, or a command answered again) has the
+                # same header stamp (CDR: 4-byte encapsulation, then sec and nanosec): record it once.
+                stamp = data[_STAMP_BYTES]
+                if stamp == last_stamp[0]:
+                    self.count("duplicates")
+                    return
+                last_stamp[0] = stamp
             now = time.time_ns()
             qos = known.get(topic)
             if qos is None:

@@ -73,4 +73,3 @@ def exit_after(timeout_s: float, code: int) -> bool:
     spec = _Itimerspec()
     spec.it_value = _Timespec(sec, max(1, int((timeout_s - sec) * 1e9)))
     return bool(libc.timer_settime(timer, 0, ctypes.byref(spec), None) == 0)
-

@@ -17,7 +17,8 @@ from pathlib import Path
 from typing import Any
 
 from dc_servo_friction.core.names import STORAGES, TIMING_MODES
-from dc_servo_friction.core.schema import NODE_KEYS, SCHEMA, Value, nest, node_only_keys, validate_value
+from dc_servo_friction.core.schema import SCHEMA, Value, nest, validate_value
+from dc_servo_friction.launching import lockstep_peers
 
 #: Spawn order: the recorder first (it subscribes to everything), the drive last (it waits anyway).
 NODES: tuple[str, ...] = ("recorder", "model", "controller", "reference", "drive")
@@ -43,8 +44,9 @@ _CONFIG_HEADER = """\
 #   dc-servo simulate --config config/dc_servo.yaml     (dc-servo run --config ... as well)
 #
 # "/**" holds every key of the one schema (dc_servo_friction/core/schema.py; `dc-servo params`
-# lists units, ranges and descriptions); each node declares only the keys it uses (NODE_KEYS there).
-# The per-node sections repeat the node-only parameters (timing.*, recorder.*) only that node uses.
+# lists units, ranges and descriptions); each node declares only the keys it uses (NODE_KEYS there)
+# and ignores the others. There are no per-node sections on purpose: ROS lets a node's own section
+# beat a command-line `-p key:=value`, so with this layout every `-p` wins over this file.
 # Regenerate: python -c "from dc_servo_friction.system.plan import write_default_config as w; w()"
 # test/nodes/test_nodes_config.py checks that this file equals the schema's defaults.
 """
@@ -93,23 +95,22 @@ def stop_rank(name: str) -> int:
 
 
 def params_document(values: Mapping[str, Value], per_node: Mapping[str, Mapping[str, Any]]) -> dict[str, Any]:
-    """A ROS params-file document: every schema value under ``/**``, node-only ones per node.
+    """A ROS params-file document: every schema value under ``/**``, then ``per_node``'s entries per node.
 
-    Each node's section holds the node-only keys only it declares
-    (:func:`~dc_servo_friction.core.schema.node_only_keys`), then ``per_node``'s entries.
+    Everything shared is under ``/**`` because rcl lets a node's own section beat a command-line
+    ``-p`` (which it stores under ``/**``): a key repeated in a node section could not be overridden
+    with ``-p``. Each node declares only the keys it uses (``NODE_KEYS``) and ignores the rest.
     """
     full = {spec.key: values.get(spec.key, spec.default) for spec in SCHEMA}
     doc: dict[str, Any] = {"/**": {"ros__parameters": nest(full)}}
-    for node in dict.fromkeys([*NODE_KEYS, *per_node]):
-        params = {k: full[k] for k in node_only_keys(node)} if node in NODE_KEYS else {}
-        params.update(per_node.get(node, {}))
+    for node, params in per_node.items():
         if params:
-            doc[node] = {"ros__parameters": nest(params)}
+            doc[node] = {"ros__parameters": nest(dict(params))}
     return doc
 
 
 def write_default_config(path: str | Path = "config/dc_servo.yaml") -> None:
-    """Write the defaults params file (every schema key under ``/**``, node-only keys per node)."""
+    """Write the defaults params file: every schema key under ``/**``, no per-node section."""
     import yaml
 
     from dc_servo_friction.core.schema import defaults
@@ -190,7 +191,7 @@ def plan_nodes(
     readers = sum(1 for n in names if n in DRIVE_STATE_READERS) + extra_state_readers
     per_node: dict[str, dict[str, Any]] = {}
     if "drive" in names:
-        per_node["drive"] = {"timing.drive_state_subscribers": readers}
+        per_node["drive"] = {"timing.drive_state_subscribers": readers, "timing.lockstep_peers": lockstep_peers(names)}
     if "recorder" in names:
         if bag is None:
             msg = "nodes: the recorder needs a bag directory"

@@ -56,7 +56,10 @@ def test_lockstep_run_equals_offline_engine(tmp_path: Path, mode: str) -> None:
         ref = cluster.start("reference", params)
         cluster.start("model", params)
         cluster.start("controller", params)
-        drive = cluster.start("drive", {**params, "timing.drive_state_subscribers": 4})
+        drive = cluster.start(
+            "drive",
+            {**params, "timing.drive_state_subscribers": 4, "timing.lockstep_peers": "controller model reference"},
+        )
         config = Config.from_values(params)
         expected = simulate(config)
         n = len(expected.signals["t"])

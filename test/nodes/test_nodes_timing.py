@@ -64,7 +64,7 @@ def test_stamps_name_samples_exactly() -> None:
 def test_stamp_gate_past_future_restart_and_resync() -> None:
     g = StampGate(DT, tolerance_s=1.0)
     assert g.check(stamp_ns(500, DT)) is Gate.OK
-    assert g.check(stamp_ns(500, DT)) is Gate.PAST
+    assert g.check(stamp_ns(500, DT)) is Gate.DUPLICATE  # the same sample again: not an error (lock-step re-offers)
     assert g.check(stamp_ns(400, DT)) is Gate.PAST
     assert g.check(stamp_ns(5000, DT)) is Gate.FUTURE
     assert g.check(stamp_ns(501, DT)) is Gate.OK
