@@ -31,6 +31,7 @@ from scipy.linalg import expm
 
 from dc_servo_friction.core.lugre import bristle_step, stribeck_coefficients, stribeck_g
 from dc_servo_friction.core.params import DriveParams, FrictionParams
+from dc_servo_friction.core.schema import ConfigError
 
 
 class DriveSample(NamedTuple):
@@ -100,6 +101,14 @@ class DcDrive:
         self._stribeck = stribeck_coefficients(friction) if friction.enabled else (0.0, 0.0, 0.0)
         damping = friction.alpha2 + friction.sigma1 if friction.enabled else 0.0
         r0, r1, r2 = discretize_linear(drive, damping, self.h)
+        if not np.isfinite(np.concatenate([r0, r1, r2])).all():
+            # e.g. R_A = 1e300: the matrix exponential overflows and every state would be NaN.
+            msg = (
+                f"drive: R_A = {drive.R_A:g} ohm, L_A = {drive.L_A:g} H, K_phi = {drive.K_phi:g} N*m/A, "
+                f"J = {drive.J:g} kg*m^2 give a non-finite discretised plant at a step of {self.h:g} s: "
+                "expected physical values"
+            )
+            raise ConfigError(msg)
         # theta does not feed back, so column 0 of Phi is (1, 0, 0) and is not stored.
         self._p01, self._p02, self._gu0, self._gt0 = r0[1], r0[2], r0[3], r0[4]
         self._p11, self._p12, self._gu1, self._gt1 = r1[1], r1[2], r1[3], r1[4]

@@ -40,6 +40,8 @@ from dc_servo_friction.core.controller import PositionController
 from dc_servo_friction.core.engine import gain_for
 from dc_servo_friction.core.params import Config
 from dc_servo_friction.core.reference import reference_at, trajectory_of
+from dc_servo_friction.core.schedule import GainDecision
+from dc_servo_friction.core.schema import ConfigError
 from dc_servo_friction.core.timing import NS_PER_S, Gate, StampGate, sample_of
 from dc_servo_friction.nodes.base import ServoNode
 from dc_servo_friction.nodes.messages import check_joint_state, data_qos, joint_state, set_stamp, stamp_of
@@ -70,14 +72,33 @@ class ControllerNode(ServoNode):
         self.fallback = False
         self.last_k = -1
         self._first_drop_ns: int | None = None
+        self._prepared: tuple[Config, GainDecision, PositionController] | None = None
         self._last_state_ns = time.monotonic_ns()
         self._build(self.config)
         self.get_logger().info(f"{self.ctrl.mode}: {self.decision.describe()}")
 
+    def _prepare(self, config: Config) -> tuple[GainDecision, PositionController]:
+        """The gain decision and the core controller of ``config``; refused as at start-up.
+
+        Raises:
+            ConfigError: The gain schedule is refused, or the controller rejects the gain (e.g. a
+                plant so slow that the margins leave no positive gain).
+        """
+        decision = gain_for(config)
+        try:
+            return decision, PositionController(config, decision.kp)
+        except ValueError as exc:
+            msg = f"{exc} ({decision.describe()})"
+            raise ConfigError(msg) from None
+
     def _build(self, config: Config) -> None:
         self.dt_s = config.control.dt_s
-        self.decision = gain_for(config)
-        self.ctrl = PositionController(config, self.decision.kp)
+        prepared = self._prepared
+        if prepared is not None and prepared[0] == config:
+            self.decision, self.ctrl = prepared[1], prepared[2]  # computed once, by check_values
+        else:
+            self.decision, self.ctrl = self._prepare(config)
+        self._prepared = None
         self.traj = trajectory_of(config)
         self.uses_model = self.ctrl.mode == "model_following"
         self.gate = StampGate(self.dt_s, self.timing.stamp_tolerance)
@@ -86,8 +107,9 @@ class ControllerNode(ServoNode):
             self.sub_model = self.create_subscription(JointState, "model/state", self._on_model, self.qos)
 
     def check_values(self, values: Any) -> None:
-        """A runtime change must also give a valid gain schedule (policy refuse raises)."""
-        gain_for(Config.from_values(values))
+        """A runtime change must give a valid gain schedule and controller, as at start-up (kept for the apply)."""
+        config = Config.from_values(values)
+        self._prepared = (config, *self._prepare(config))
 
     def apply_config(self, config: Config) -> None:
         """Rebuild the controller (filters restart at rest; documented) on a parameter change."""

@@ -101,6 +101,11 @@ class DriveNode(ServoNode):
         self.counters["stale_commands"] = 0
 
     # ---- configuration ----------------------------------------------------------------------
+    def check_values(self, values: Any) -> None:
+        """A runtime change must give a finite plant, as at start-up (core.drive.DcDrive refuses it)."""
+        config = Config.from_values(values)
+        DcDrive(config.drive, config.friction, self.dt_s)
+
     def apply_config(self, config: Config) -> None:
         """New plant parameters keep the plant's state (theta, omega, i_A, z)."""
         old = self.plant

@@ -10,7 +10,7 @@ applied only if all of it is valid.
 
 from __future__ import annotations
 
-import sys
+import math
 from collections.abc import Iterable, Mapping
 from typing import Any
 
@@ -24,7 +24,6 @@ from dc_servo_friction.core.schema import SCHEMA, SPECS, ConfigError, ParamSpec,
 SCHEMA_GROUPS = frozenset(spec.key.partition(".")[0] for spec in SCHEMA)
 #: ROS's own parameters a node may receive.
 ROS_PARAMETERS = frozenset({"use_sim_time", "start_type_description_service"})
-_BIG = sys.float_info.max
 _KINDS: dict[type, int] = {
     bool: ParameterType.PARAMETER_BOOL,
     int: ParameterType.PARAMETER_INTEGER,
@@ -46,8 +45,12 @@ def descriptor(spec: ParamSpec) -> ParameterDescriptor:
     )
     bounded = spec.low is not None or spec.high is not None
     if spec.kind is float and bounded:
-        lo = -_BIG if spec.low is None else float(spec.low)
-        hi = _BIG if spec.high is None else float(spec.high)
+        # ROS ranges are closed: an open lower bound becomes the next double above it, so the range
+        # accepts exactly what the core accepts; a missing bound is infinite (shown as inf).
+        lo = -math.inf if spec.low is None else float(spec.low)
+        if spec.low is not None and spec.low_open:
+            lo = math.nextafter(lo, math.inf)
+        hi = math.inf if spec.high is None else float(spec.high)
         desc.floating_point_range = [FloatingPointRange(from_value=lo, to_value=hi, step=0.0)]
     elif spec.kind is int and bounded:
         lo_i = -(2**63) if spec.low is None else int(spec.low)
