@@ -149,7 +149,11 @@ def apply_rt_priority(node: ServoNode) -> None:
 
 
 def run_node(name: str, factory: Callable[[], ServoNode], argv: list[str] | None = None) -> int:
-    """Process entry point of a node: init, build, loop, report, shut down; return the exit code."""
+    """Process entry point of a node: init, build, loop, report, shut down; return the exit code.
+
+    Only for a process of its own: once the node has run, the process ends with the returned code at
+    the latest :data:`TEARDOWN_S` after its report (:func:`~dc_servo_friction.nodes.teardown.exit_after`).
+    """
     args = sys.argv if argv is None else argv
     stop = StopFlag()
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
