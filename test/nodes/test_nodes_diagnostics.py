@@ -9,7 +9,10 @@ import pytest
 pytest.importorskip("rclpy")
 
 from diagnostic_msgs.msg import DiagnosticArray
-from nodes_support import Cluster, Probe, fresh_domain, no_traceback
+from nodes_support import Cluster, no_traceback
+
+from dc_servo_friction.rosenv import private_domain_id as fresh_domain
+from dc_servo_friction.system import Probe
 
 AXES = ("/axis1", "/axis2")
 PARAMS = {

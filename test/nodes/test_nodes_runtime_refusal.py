@@ -9,9 +9,12 @@ import pytest
 
 pytest.importorskip("rclpy")
 
-from nodes_support import Cluster, Probe, fresh_domain, no_traceback
+from nodes_support import Cluster, no_traceback
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
+
+from dc_servo_friction.rosenv import private_domain_id as fresh_domain
+from dc_servo_friction.system import Probe
 
 PARAMS = {"timing.mode": "realtime", "control.rate_hz": 200.0, "timing.command_timeout": 0.5}
 
@@ -43,7 +46,7 @@ def test_refused_runtime_sets_leave_drive_and_controller_running_and_finite(tmp_
         assert not huge.successful and "non-finite" in huge.reason and "R_A" in huge.reason, huge.reason
         n = len(states)
         probe.wait_for(lambda: len(states) > n + 50, 30.0, "drive states after the refused sets")
-        assert ctrl.proc.poll() is None and drive.proc.poll() is None
+        assert ctrl.poll() is None and drive.poll() is None
         codes = cluster.stop_all()
     finally:
         probe.close()

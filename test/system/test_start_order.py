@@ -17,9 +17,9 @@ import pytest
 
 pytest.importorskip("rclpy")
 
-from dc_servo_friction.bag.align import read_bag
 from nodes_support import Cluster, no_traceback, ros_args, wait_until
 
+from dc_servo_friction.bag.align import read_bag
 from dc_servo_friction.core.engine import simulate
 from dc_servo_friction.core.params import Config
 from dc_servo_friction.core.schema import load_config_file
