@@ -157,5 +157,5 @@ def test_realtime_across_two_hosts_closes_the_loop(two_hosts: TwoHosts, tmp_path
     assert in_time >= 0.5, drive["counters"]
     run = read_bag(tmp_path / "bag")
     error = np.abs(run.signals["theta"] - run.signals["reference"])
-    amplitude = float(np.max(np.abs(run.signals["reference"])))
+    amplitude = float(np.nanmax(np.abs(run.signals["reference"])))
     assert np.nanmax(error) < 0.5 * amplitude, "the loop did not follow the reference"
