@@ -35,6 +35,7 @@ from scipy.linalg import expm
 from dc_servo_friction.core.kernel import check_period, kernel
 from dc_servo_friction.core.lugre import bristle_step, stribeck_coefficients, stribeck_g
 from dc_servo_friction.core.params import DriveParams, FrictionParams
+from dc_servo_friction.core.schema import ConfigError
 
 
 class DriveSample(NamedTuple):
@@ -80,6 +81,14 @@ def drive_coefficients(drive: DriveParams, friction: FrictionParams, dt_s: float
     fr = stribeck_coefficients(friction) if friction.enabled else (0.0, 0.0, 0.0)
     damping = friction.alpha2 + friction.sigma1 if friction.enabled else 0.0
     rows = discretize_linear(drive, damping, h)
+    if not all(np.isfinite(row).all() for row in rows):
+        # e.g. R_A = 1e300: the matrix exponential overflows and every state would be NaN.
+        msg = (
+            f"drive: R_A = {drive.R_A:g} ohm, L_A = {drive.L_A:g} H, K_phi = {drive.K_phi:g} N*m/A, "
+            f"J = {drive.J:g} kg*m^2 give a non-finite discretised plant at a step of {h:g} s: "
+            "expected physical values"
+        )
+        raise ConfigError(msg)
     return (
         drive.voltage_limit,
         drive.current_limit,

@@ -24,3 +24,5 @@ MULTIPLE_PUBLISHER_POLICIES: tuple[str, ...] = ("safe_state", "first_wins")
 ENGINE_BACKENDS: tuple[str, ...] = ("compiled", "python")
 #: rosbag2 storage plugins the recorder and ``simulate --out`` write.
 STORAGES: tuple[str, ...] = ("mcap", "sqlite3")
+#: The node executables (and node names) of one axis, in start order.
+NODE_NAMES: tuple[str, ...] = ("drive", "model", "controller", "reference", "recorder")

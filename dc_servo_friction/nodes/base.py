@@ -18,7 +18,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 
-from dc_servo_friction.contract import JOINT_STATE_FIELDS, timing_report_line
+from dc_servo_friction.contract import JOINT_STATE_FIELDS, timing_report_line, topic_path
 from dc_servo_friction.core.params import Config
 from dc_servo_friction.core.schema import SPECS, ConfigError, Value, keys_for_node
 from dc_servo_friction.core.timing import NS_PER_S, Gate, StampGate, Stats, TimingParams
@@ -64,7 +64,7 @@ class ServoNode(Node):
         self.stats: dict[str, Stats] = {}
         self.samples = 0  # samples handled (achieved rate)
         self._data_publishers: list[tuple[str, Any]] = []
-        self._diag_pub = self.create_publisher(DiagnosticArray, "diagnostics", 10)
+        self._diag_pub = self.create_publisher(DiagnosticArray, topic_path("diagnostics"), 10)
         self._diag_last_ns = time.monotonic_ns()
         self._diag_last_samples = 0
         self._log_last_ns = 0
@@ -129,6 +129,10 @@ class ServoNode(Node):
     def accept_drive_state(self, msg: JointState, gate: StampGate) -> tuple[int, Gate] | None:
         """Validate one drive/state message (fields, then stamp); drop and count it if it is bad.
 
+        A sample offered again (same stamp as the newest accepted: the lock-step drive re-offers an
+        unanswered sample) is no error: it is counted as ``duplicates`` and handed to
+        :meth:`on_duplicate`.
+
         Returns:
             (stamp [ns], verdict OK or RESTART) for a usable sample, else None (already rejected).
         """
@@ -138,10 +142,17 @@ class ServoNode(Node):
             return None
         stamp = stamp_of(msg)
         verdict = gate.check(stamp)
+        if verdict is Gate.DUPLICATE:
+            self.count("duplicates")
+            self.on_duplicate(stamp)
+            return None
         if verdict is Gate.PAST or verdict is Gate.FUTURE:
             self.reject("drive/state", f"{verdict.value}: stamp {stamp} ns, newest accepted {gate.last_ns} ns")
             return None
         return stamp, verdict
+
+    def on_duplicate(self, stamp: int) -> None:
+        """A drive/state sample stamped ``stamp`` [ns] arrived again (subclasses may answer it again)."""
 
     def reject(self, topic: str, reason: str) -> None:
         """Drop one input message: count it (diagnostics) and log at a limited rate.
