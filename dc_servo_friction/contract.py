@@ -18,6 +18,16 @@ JOINT_NAME = "motor"
 #: The value fields of a contract JointState, in order; drive/state and model/state carry all three.
 JOINT_STATE_FIELDS: tuple[str, ...] = ("position", "velocity", "effort")
 
+#: ``drive/state`` effort entries: [armature current i_A [A], applied voltage [V]]. The second one is
+#: the voltage the drive applied over the period that ended at the sample's stamp t_k, i.e. over
+#: [t_k-1, t_k] (after its limit; 0 V in the safe state or while blocked). The controller's
+#: compensation works on it, so it only ever sees voltages that were applied. Readers that take
+#: effort[0] keep reading the current; a drive/state with one effort entry (an older bag) has no
+#: report, and the controller then takes its own command u_k-2 for it.
+DRIVE_STATE_EFFORT = ("current_a", "applied_voltage_v")
+#: Largest number of entries per field of a valid ``drive/state`` (other fields: one).
+DRIVE_STATE_LONGEST = {"effort": len(DRIVE_STATE_EFFORT)}
+
 #: Start of the line with a node's timing report (JSON) that every node prints at shutdown.
 TIMING_JSON = "TIMING_JSON "
 #: Start of the drive's log message once its loop starts (after all its peers are matched).
@@ -78,7 +88,12 @@ CLOCK = "rosgraph_msgs/msg/Clock"
 
 TOPICS: tuple[Topic, ...] = (
     Topic("reference", JOINT_STATE, "position = theta_ref [rad], velocity = omega_ref [rad/s]"),
-    Topic("drive/state", JOINT_STATE, "measured theta [rad], omega [rad/s], effort = armature current i_A [A]"),
+    Topic(
+        "drive/state",
+        JOINT_STATE,
+        "measured theta [rad], omega [rad/s], effort = [armature current i_A [A], "
+        "voltage applied over [t_k-1, t_k] [V]]",
+    ),
     Topic("drive/command", JOINT_STATE, "effort = armature voltage u_A [V]; stamp = the sample it answers"),
     Topic(
         "drive/friction",

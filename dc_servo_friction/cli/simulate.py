@@ -2,7 +2,9 @@
 
 Runs drive + no-load model + controller in one process with the ROS system's sampling and hold
 semantics, prints the metrics, and with ``--out`` writes each run as a bag in the recorder's
-layout so `dc-servo analyze` and `dc-servo replay` work on it.
+layout so `dc-servo analyze` and `dc-servo replay` work on it. ``--fault KIND@T:D`` runs the
+real-time drive's command path with faults injected (:mod:`dc_servo_friction.core.faults`) and adds
+the post-fault metrics to each row.
 """
 
 from __future__ import annotations
@@ -19,10 +21,11 @@ from dc_servo_friction.analysis.metrics import ratio_vs_none
 from dc_servo_friction.cli.common import CliError, Progress, add_config_options, config_values
 from dc_servo_friction.core.controller import MODES
 from dc_servo_friction.core.engine import simulate
-from dc_servo_friction.core.names import STORAGES
+from dc_servo_friction.core.faults import Fault, parse_fault, post_fault_metrics, simulate_faults
+from dc_servo_friction.core.names import FAULT_KINDS, STORAGES
 from dc_servo_friction.core.params import Config
 from dc_servo_friction.core.reference import SCALES
-from dc_servo_friction.core.schema import ConfigError
+from dc_servo_friction.core.schema import ConfigError, resolve
 from dc_servo_friction.sweep.row import result_row
 
 
@@ -43,6 +46,14 @@ def add_parser(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--storage", choices=STORAGES, default="mcap", help="bag storage (default mcap)")
     parser.add_argument("--json", metavar="FILE", help="write the metrics, one object per run, to FILE")
     parser.add_argument("--quiet", action="store_true", help="no progress output")
+    parser.add_argument(
+        "--fault",
+        metavar="KIND@T:D",
+        action="append",
+        default=[],
+        help="inject a fault from T for D seconds: " + ", ".join(FAULT_KINDS) + " (delay@T:D:L: L s late); "
+        "the real-time drive's hold, timeout and safe state apply (repeatable)",
+    )
 
 
 def compare_modes(text: str | None, default: str) -> list[str]:
@@ -80,6 +91,14 @@ def _table(rows: list[dict[str, object]]) -> str:
     return "\n".join(lines)
 
 
+def _faults(args: argparse.Namespace) -> list[Fault]:
+    """The parsed --fault options (one line, exit 2, for a bad one)."""
+    try:
+        return [parse_fault(text) for text in args.fault]
+    except ValueError as exc:
+        raise CliError(f"--fault: {exc}") from None
+
+
 def run(args: argparse.Namespace) -> int:
     """Run the requested simulations; exit 0 unless a run produced non-finite signals."""
     scales = args.reference == "scales"
@@ -90,6 +109,10 @@ def run(args: argparse.Namespace) -> int:
     modes = compare_modes(args.compare, base.compensation.mode)
     amplitudes = list(SCALES) if scales else [base.reference.amplitude]
     label = "scales" if scales else base.reference.name
+    faults = _faults(args)
+    if faults and args.out:
+        raise CliError("--fault: runs with faults are not written as bags (--out); use --json")
+    timeout_s = float(resolve(values)["timing.command_timeout"])  # type: ignore[arg-type]
     out_dir = Path(args.out) if args.out else None
     if out_dir is not None:
         out_dir.mkdir(parents=True, exist_ok=True)
@@ -108,11 +131,19 @@ def run(args: argparse.Namespace) -> int:
             name = f"{label}_{amp:g}rad_{mode}" if scales else f"{label}_{mode}"
             progress = Progress(f"simulate {name}", enabled=False if args.quiet else None)
             try:
-                result = simulate(cfg, progress=progress)
+                if faults:
+                    result = simulate_faults(cfg, faults, timeout_s, progress=progress)
+                else:
+                    result = simulate(cfg, progress=progress)
             except ConfigError as exc:
                 raise CliError(str(exc)) from None
             row = result_row(result, label)
-            if not all(bool(np.isfinite(v).all()) for v in result.signals.values()):
+            if faults:
+                row["faults"] = result.meta["faults"]
+                row.update(post_fault_metrics(result, faults))
+            # Commands are NaN where a faulted controller did not answer: the plant decides divergence.
+            physical = ("theta", "omega", "current") if faults else tuple(result.signals)
+            if not all(bool(np.isfinite(result.signals[name]).all()) for name in physical):
                 diverged = True
             if out_dir is not None:
                 from dc_servo_friction.bag.errors import BagError

@@ -16,10 +16,14 @@ Compensation modes (``compensation.mode``):
 
   i.e. a voltage-domain disturbance observer; Q(s) = 1/(tau_q s + 1)^2 makes every derivative
   proper (:class:`~dc_servo_friction.core.filters.QFilter`).
-  With ``u_hat_source = command``, u_hat_A is the voltage commanded over the period that ended at
-  the sample (u_{k-2} under the one-period delay) instead of eq. 9 on the measured current: eq. 9
-  on the true drive reconstructs exactly that voltage, but with a wrong R_A the measured form
-  closes a positive loop of DC gain R_A,nominal / R_A around the command (see README).
+  With ``u_hat_source = command``, u_hat_A is the voltage the drive applied over the period that
+  ended at the sample instead of eq. 9 on the measured current: eq. 9 on the true drive
+  reconstructs exactly that voltage, but with a wrong R_A the measured form closes a positive loop
+  of DC gain R_A,nominal / R_A around the command (see README). The drive reports that voltage with
+  every sample (``applied`` of :meth:`PositionController.step`); only without that report the
+  controller takes its own command u_{k-2} (equal to it while every command is applied in time).
+  Since the observer only ever sees voltages that were applied, a drive that holds 0 V (safe
+  state, blocked) shows it 0 V: nothing unapplied is integrated, so there is nothing to wind up.
 * ``model_following``: eqs. 9-10 with (i_A0, omega_0) from the no-load model that runs the same
   loop on the same reference (Fig. 1, upper half), both voltages through the same Q filter.
   Since u_hat_A reconstructs the applied voltage, this closes an integrator on u_ctrl - u_A0,
@@ -33,6 +37,11 @@ Compensation modes (``compensation.mode``):
   the measured velocity predicts F; u_comp = R_A F / K_phi. Its belief is ``config.friction``
   (scaled by ``compensation.lugre_factor``): with ``friction.enabled = false`` it believes there is
   no friction and u_comp = 0.
+
+After a gap in the samples it receives (a stalled controller, a drive that skipped periods) the
+controller resumes from the present state (:meth:`PositionController.resume`): every filter
+restarts in its steady state for the present measurements, so the output is the control law of
+the present error, not the continuation of a state that is seconds old.
 
 Eq. 9 is :func:`eq9_voltage` (:func:`armature_voltage` on a parameter set); every mode and the
 no-load model use that one function. One sample of every mode is the kernel :func:`controller_step`
@@ -219,7 +228,8 @@ class PositionController:
         comp = config.compensation
         tau_q = comp.tau_q_model_following if mode == "model_following" else comp.tau_q
         #: The Q filter's coefficients (current, omega and command share them; their states are in ``state``).
-        self.q_coefficients = QFilter(tau_q, self.dt_s).coefficients
+        self._q_rest = QFilter(tau_q, self.dt_s)  # its steady states restart the Q states (resume)
+        self.q_coefficients = self._q_rest.coefficients
         lf = config.compensation.lugre_factor
         fr = config.friction
         #: The LuGre observer's coefficients (its z is in ``state``).
@@ -257,6 +267,41 @@ class PositionController:
         self._c.reset()
         self.state[:] = [0.0] * STATE_SIZE
 
+    def resume(  # noqa: PLR0917 - the same signals as step()
+        self,
+        reference: float,
+        theta: float,
+        omega: float,
+        current: float,
+        applied: float | None = None,
+        model_omega: float | None = None,
+        model_current: float | None = None,
+    ) -> None:
+        """Restart every filter in its steady state for the present sample (after a gap).
+
+        C(z) restarts at rest for the present P input Kp e (its output is then Kp e: unity DC gain),
+        the Q filters at the present omega, current and applied voltage (derivatives zero), the
+        LuGre observer at rest. The integral of the PI baseline is kept (it is the estimate of a
+        constant disturbance, and it did not move while no sample came). Call it before
+        :meth:`step` of the first sample after the gap, with the same arguments.
+        """
+        st = self.state
+        error = reference - theta
+        p_in = self.kp * (error + st[7]) if self.mode == "integral" else self.kp * error
+        self._c.reset(p_in if math.isfinite(p_in) else 0.0)
+        u = 0.0 if applied is None or not math.isfinite(applied) else applied
+        if self.mode == "model_following" and model_omega is not None and model_current is not None:
+            values = (current - model_current, omega - model_omega, u)
+        else:
+            values = (current, omega, u)
+        q = self._q_rest
+        for j, value in enumerate(values):  # Q states of current, omega, command: slots 0-1, 2-3, 4-5
+            q.reset(value)
+            st[2 * j], st[2 * j + 1] = q.x0, q.x1
+        st[6] = 0.0  # LuGre observer at rest
+        st[9] = st[10] = u
+        st[11] = 0.0
+
     def step(  # noqa: PLR0917 - one positional float per measured signal, called at 1 kHz
         self,
         reference: float,
@@ -265,6 +310,7 @@ class PositionController:
         current: float,
         model_omega: float | None = None,
         model_current: float | None = None,
+        applied: float | None = None,
     ) -> ControlOutput:
         """Compute the command for one sample.
 
@@ -275,7 +321,11 @@ class PositionController:
             current: Measured armature current [A].
             model_omega: omega_0 of the no-load model [rad/s] (model_following; None if lost).
             model_current: i_A0 of the no-load model [A] (model_following; None if lost).
+            applied: Voltage the drive applied over the period that ended at this sample [V], as
+                the drive reports it; None: the controller's own command u_{k-2} stands for it.
         """
+        if applied is not None and math.isfinite(applied):
+            self.state[10] = applied  # u_hat_A of the command source: what the drive applied
         has_model = model_omega is not None and model_current is not None
         return ControlOutput(
             *controller_step(

@@ -24,3 +24,5 @@ MULTIPLE_PUBLISHER_POLICIES: tuple[str, ...] = ("safe_state", "first_wins")
 ENGINE_BACKENDS: tuple[str, ...] = ("compiled", "python")
 #: rosbag2 storage plugins the recorder and ``simulate --out`` write.
 STORAGES: tuple[str, ...] = ("mcap", "sqlite3")
+#: Kinds of fault the offline fault injection (``dc-servo simulate --fault KIND@T:D``) knows.
+FAULT_KINDS: tuple[str, ...] = ("stall", "drop", "delay", "block")

@@ -454,7 +454,9 @@ NODE_KEYS: dict[str, tuple[str, ...]] = {
         "timing.multiple_publishers",
         "timing.settle",
     ),
-    "controller": _select(*_CONTROL_LOOP, *_LOOP_NODE, "timing.stamp_tolerance", "timing.model_timeout"),
+    "controller": _select(
+        *_CONTROL_LOOP, *_LOOP_NODE, "timing.command_timeout", "timing.stamp_tolerance", "timing.model_timeout"
+    ),
     "model": _select(
         *_CONTROL_LOOP,
         *_LOOP_NODE,

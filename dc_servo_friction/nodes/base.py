@@ -18,7 +18,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 
-from dc_servo_friction.contract import JOINT_STATE_FIELDS, timing_report_line
+from dc_servo_friction.contract import DRIVE_STATE_LONGEST, JOINT_STATE_FIELDS, timing_report_line
 from dc_servo_friction.core.params import Config
 from dc_servo_friction.core.schema import SPECS, ConfigError, Value, keys_for_node
 from dc_servo_friction.core.timing import NS_PER_S, Gate, StampGate, Stats, TimingParams
@@ -132,7 +132,7 @@ class ServoNode(Node):
         Returns:
             (stamp [ns], verdict OK or RESTART) for a usable sample, else None (already rejected).
         """
-        reason = check_joint_state(msg, JOINT_STATE_FIELDS)
+        reason = check_joint_state(msg, JOINT_STATE_FIELDS, DRIVE_STATE_LONGEST)
         if reason is not None:
             self.reject("drive/state", reason)
             return None

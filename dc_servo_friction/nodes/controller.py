@@ -16,6 +16,12 @@ at once, then ``controller/compensation`` (effort u_comp, position = tracking er
   lock-step the controller waits for the model sample (determinism) up to ``timing.model_timeout``,
   then falls back in the same way.
 * A drive restart (stamps back to the first samples) resets the controller: no stale filter state.
+* The compensation works on the voltage the drive reports it applied over the period that ended at
+  the sample (second effort entry of ``drive/state``), so a drive at 0 V (safe state, blocked) never
+  winds it up. After a gap in the samples it answers that outlasted ``timing.command_timeout`` (the
+  controller stalled: the drive went to the safe state meanwhile) the core resumes from the present
+  sample (filters restarted in their steady state for it; counted as ``resumes``), so the first
+  command after the gap is the control law of the present error (core.resume.resumes_after).
 * Inputs with non-finite values, wrong arrays or joint name, or stamps from the past / far future
   are dropped and counted (core.timing.StampGate).
 * Before subscribing to ``drive/state`` the node waits until its command has a subscriber (the
@@ -37,6 +43,7 @@ from dc_servo_friction.core.controller import PositionController
 from dc_servo_friction.core.engine import gain_for
 from dc_servo_friction.core.params import Config
 from dc_servo_friction.core.reference import reference_at, trajectory_of
+from dc_servo_friction.core.resume import resumes_after
 from dc_servo_friction.core.timing import NS_PER_S, Gate, StampGate, sample_of
 from dc_servo_friction.nodes.base import ServoNode
 from dc_servo_friction.nodes.messages import check_joint_state, data_qos, joint_state, set_stamp, stamp_of
@@ -61,9 +68,10 @@ class ControllerNode(ServoNode):
         self._cmd_msg = joint_state()
         self._comp_msg = joint_state()
         self.model_samples: dict[int, tuple[float, float]] = {}
-        self.pending: deque[tuple[int, int, float, float, float, int]] = deque()
+        self.pending: deque[tuple[int, int, tuple[float, float, float, float | None], int]] = deque()
         self.fallback = False
         self.last_k = -1
+        self.stepped_k = -1  # newest sample the core stepped on (a gap after it: resume)
         self._last_state_ns = time.monotonic_ns()
         self._build(self.config)
         self.get_logger().info(f"{self.ctrl.mode}: {self.decision.describe()}")
@@ -76,6 +84,7 @@ class ControllerNode(ServoNode):
         self.uses_model = self.ctrl.mode == "model_following"
         self.gate = StampGate(self.dt_s, self.timing.stamp_tolerance)
         self._model_timeout_ns = int(self.timing.model_timeout * NS_PER_S)
+        self._command_timeout_s = float(self.timing.command_timeout)
         if self.uses_model and self.sub_model is None:
             self.sub_model = self.create_subscription(JointState, "model/state", self._on_model, self.qos)
 
@@ -115,33 +124,46 @@ class ControllerNode(ServoNode):
             self.ctrl.reset()
             self.model_samples.clear()
             self.pending.clear()
+            self.stepped_k = -1
             self.count("drive_restarts")
             self.get_logger().warning(f"drive restarted (stamp back to {stamp} ns): controller reset")
         k = sample_of(stamp, self.dt_s)
         self.last_k = k
         self._last_state_ns = t_recv
-        th, w, i = float(msg.position[0]), float(msg.velocity[0]), float(msg.effort[0])
+        effort = msg.effort
+        applied = float(effort[1]) if len(effort) > 1 else None
+        sample = (float(msg.position[0]), float(msg.velocity[0]), float(effort[0]), applied)
         if self.uses_model and self.lockstep:
-            self.pending.append((k, stamp, th, w, i, t_recv))
+            self.pending.append((k, stamp, sample, t_recv))
             self._drain_pending(t_recv)
             return
-        self._compute(k, stamp, (th, w, i), t_recv, self.model_samples.pop(k, None) if self.uses_model else None)
+        self._compute(k, stamp, sample, t_recv, self.model_samples.pop(k, None) if self.uses_model else None)
 
     def _drain_pending(self, now: int) -> None:
         """Answer the queued lock-step samples whose model sample arrived or timed out, in order."""
         while self.pending:
-            k, stamp, th, w, i, t_recv = self.pending[0]
+            k, stamp, sample, t_recv = self.pending[0]
             model = self.model_samples.pop(k, None)
             if model is None and now - t_recv <= self._model_timeout_ns:
                 return
             self.pending.popleft()
-            self._compute(k, stamp, (th, w, i), t_recv, model)
+            self._compute(k, stamp, sample, t_recv, model)
 
-    def _compute(self, k: int, stamp: int, sample: tuple[float, float, float], t_recv: int, model: Model) -> None:
+    def _compute(
+        self, k: int, stamp: int, sample: tuple[float, float, float, float | None], t_recv: int, model: Model
+    ) -> None:
         """Answer drive sample k: one core step, then drive/command at once, then controller/compensation."""
-        th, w, i = sample
+        th, w, i, applied = sample
         r, _ = reference_at(self.traj, k)
-        out = self.ctrl.step(r, th, w, i, *model) if model is not None else self.ctrl.step(r, th, w, i)
+        mw, mi = model if model is not None else (None, None)
+        if resumes_after(self.stepped_k, k, self.dt_s, self._command_timeout_s):
+            self.ctrl.resume(r, th, w, i, applied, mw, mi)
+            self.count("resumes")
+            self.get_logger().warning(
+                f"resumed at sample {k} after a gap of {k - self.stepped_k - 1} samples: filters restarted"
+            )
+        self.stepped_k = k
+        out = self.ctrl.step(r, th, w, i, mw, mi, applied=applied)
         m = self._cmd_msg
         set_stamp(m, stamp)
         m.effort = [out.voltage]
@@ -202,7 +224,7 @@ class ControllerNode(ServoNode):
         while not stop:
             spin_batch(executor, 0.01)  # the callbacks of 10 ms in one call; the checks below every 10 ms
             now = time.monotonic_ns()
-            if self.pending and now - self.pending[0][5] > self._model_timeout_ns:
+            if self.pending and now - self.pending[0][3] > self._model_timeout_ns:
                 self._drain_pending(now)
             if now - self._last_state_ns > period * NS_PER_S:
                 self._last_state_ns = now

@@ -1,7 +1,8 @@
 """The `drive` node: the simulated DC drive with LuGre friction (core.drive.DcDrive) on ROS topics.
 
-Sample k (stamp t_k = k dt) is published on ``drive/state`` at t_k; the plant then integrates
-[t_k, t_k+1] with the command answering sample k-1 held (core.engine's one period of computation
+Sample k (stamp t_k = k dt) is published on ``drive/state`` at t_k, with the voltage the plant
+applied over [t_k-1, t_k] as its second effort entry (contract.DRIVE_STATE_EFFORT); the plant then
+integrates [t_k, t_k+1] with the command answering sample k-1 held (core.engine's one period of computation
 delay; the command latch is core.timing.CommandLatch). ``drive/friction`` carries the mean
 friction torque over that period, stamped t_k (the simulated truth, for analysis only).
 
@@ -92,6 +93,7 @@ class DriveNode(ServoNode):
         old = self.plant
         self.plant = DcDrive(config.drive, config.friction, self.dt_s)
         self.plant.reset(old.theta, old.omega, old.current, old.z)
+        self.plant.applied_voltage = old.applied_voltage  # still the voltage of the period that ended
         self.latch.timeout_s = self.timing.command_timeout
 
     # ---- inputs -----------------------------------------------------------------------------
@@ -121,7 +123,7 @@ class DriveNode(ServoNode):
         p = self.plant
         m = self._state_msg
         set_stamp(m, stamp_ns(k, self.dt_s))
-        m.position, m.velocity, m.effort = [p.theta], [p.omega], [p.current]
+        m.position, m.velocity, m.effort = [p.theta], [p.omega], [p.current, p.applied_voltage]
         self._pub_ns[k % _RING] = time.monotonic_ns()
         self.published = k
         self.pub_state.publish(m)

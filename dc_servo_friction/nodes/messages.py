@@ -13,7 +13,7 @@
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping
 from typing import Any
 
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -63,12 +63,14 @@ def joint_state() -> JointState:
     return msg
 
 
-def check_joint_state(msg: JointState, required: Iterable[str]) -> str | None:
+def check_joint_state(
+    msg: JointState, required: Iterable[str], longest: Mapping[str, int] | None = None
+) -> str | None:
     """Return why ``msg`` is invalid, or None.
 
-    Valid: name == [JOINT_NAME]; each required field has exactly one entry; the other fields of
-    :data:`~dc_servo_friction.contract.JOINT_STATE_FIELDS` are empty or have one entry; every
-    entry is finite.
+    Valid: name == [JOINT_NAME]; each required field has one entry (up to ``longest[field]`` where
+    given); the other fields of :data:`~dc_servo_friction.contract.JOINT_STATE_FIELDS` are empty or
+    have one entry; every entry is finite.
     """
     names = msg.name
     if len(names) != 1 or names[0] != JOINT_NAME:
@@ -76,9 +78,10 @@ def check_joint_state(msg: JointState, required: Iterable[str]) -> str | None:
     for name in JOINT_STATE_FIELDS:
         values = getattr(msg, name)
         n = len(values)
+        most = 1 if longest is None else longest.get(name, 1)
         if name in required:
-            if n != 1:
-                return f"length: {name} has {n} entries (expected 1)"
+            if not 1 <= n <= most:
+                return f"length: {name} has {n} entries (expected {'1' if most == 1 else f'1 to {most}'})"
         elif n > 1:
             return f"length: {name} has {n} entries (expected 0 or 1)"
         for v in values:

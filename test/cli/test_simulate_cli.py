@@ -193,3 +193,34 @@ def test_installed_entry_point_refuses_a_bad_value_with_exit_2_and_one_line(tmp_
     assert "Traceback" not in res.stderr
     assert res.stdout == ""
     assert not out_json.exists()
+
+
+@pytest.mark.parametrize("source", ["command", "measured"])
+def test_simulate_fault_stall_reports_a_bumpless_resume(
+    source: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "fault.json"
+    argv = ["simulate", "--fault", "stall@2.3:2.0", "--json", str(out), "--quiet", "--duration", "5.5"]
+    code, _, err = cli([*argv, "--set", f"compensation.u_hat_source={source}"], capsys)
+    assert code == 0, err
+    (row,) = json.loads(out.read_text(encoding="utf-8"))
+    assert row["faults"] == ["stall@2.3:2"]
+    assert row["post_fault_max_voltage_v"] <= 3.0
+    assert row["post_fault_max_error_rad"] <= 1.1 * row["fault_end_error_rad"]
+
+
+@pytest.mark.parametrize(
+    ("extra", "match"),
+    [
+        (["--fault", "stall@2.3"], "--fault: fault 'stall@2.3': expected KIND@T:D"),
+        (["--fault", "stall@1:1", "--out", "bags"], "--fault: runs with faults are not written as bags"),
+    ],
+)
+def test_simulate_fault_refuses_in_one_line(
+    extra: list[str], match: str, tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.chdir(tmp_path)
+    code, _, err = cli(["simulate", "--quiet", *extra], capsys)
+    assert code == 2
+    assert err.strip().count("\n") == 0
+    assert match in err
