@@ -28,6 +28,21 @@ DRIVE_STATE_EFFORT = ("current_a", "applied_voltage_v")
 #: Largest number of entries per field of a valid ``drive/state`` (other fields: one).
 DRIVE_STATE_LONGEST = {"effort": len(DRIVE_STATE_EFFORT)}
 
+#: Start of the drive's ERROR line when its plant state went non-finite; the drive then exits with
+#: :data:`EXIT_PLANT_FAULT` (it never publishes the non-finite state).
+PLANT_FAULT = "PLANT FAULT"
+#: Exit code of the drive after a plant fault.
+EXIT_PLANT_FAULT = 3
+
+
+def plant_fault_in(text: str) -> str | None:
+    """The drive's plant-fault report in its log ``text`` (from :data:`PLANT_FAULT` on), None if absent."""
+    for line in text.splitlines():
+        at = line.find(PLANT_FAULT + ":")
+        if at >= 0:
+            return line[at:].strip()
+    return None
+
 #: Start of the line with a node's timing report (JSON) that every node prints at shutdown.
 TIMING_JSON = "TIMING_JSON "
 #: Start of the drive's log message once its loop starts (after all its peers are matched).

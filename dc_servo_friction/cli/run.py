@@ -32,6 +32,7 @@ from pathlib import Path
 
 from dc_servo_friction.cli.analyze import analyze_and_report
 from dc_servo_friction.cli.common import EXIT_USAGE, CliError, add_config_options, config_values
+from dc_servo_friction.contract import EXIT_PLANT_FAULT, plant_fault_in
 from dc_servo_friction.core.names import STORAGES, TIMING_MODES
 from dc_servo_friction.core.schema import ConfigError
 from dc_servo_friction.system.plan import NODES, STOP_GRACE_S
@@ -143,6 +144,11 @@ def _watch(system: ServoSystem, timeout: float, show: bool) -> list[tuple[str, i
 
 
 def _report_failures(system: ServoSystem, failed: list[tuple[str, int]]) -> None:
+    if dict(failed).get("drive") == EXIT_PLANT_FAULT:
+        fault = plant_fault_in(system.processes["drive"].tail(200))
+        if fault is not None:  # the one line that says it all
+            print(f"dc-servo run: {fault}; run stopped, logs in {system.out}/logs/", file=sys.stderr)
+            return
     for name, rc in failed:
         if name == "timeout":
             continue

@@ -24,10 +24,15 @@ friction torque over that period, stamped t_k (the simulated truth, for analysis
 * Inputs: non-finite values, wrong arrays or joint name, stamps not on a sample, answering a sample
   not yet published (future) or not newer than the last accepted (past) are dropped and counted.
   The core clamps the voltage to ``drive.voltage_limit`` and never applies a non-finite one.
+* The plant stays finite: should a period's integration give a non-finite state anyway, the drive
+  keeps the last finite state (never published otherwise), applies 0 V, reports ERROR (diagnostics
+  and one ``PLANT FAULT`` line, contract.PLANT_FAULT) and exits with contract.EXIT_PLANT_FAULT, so
+  a supervisor stops the run at once.
 """
 
 from __future__ import annotations
 
+import math
 import sys
 import time
 from typing import Any
@@ -35,7 +40,7 @@ from typing import Any
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
-from dc_servo_friction.contract import DRIVE_STARTED
+from dc_servo_friction.contract import DRIVE_STARTED, EXIT_PLANT_FAULT, PLANT_FAULT
 from dc_servo_friction.core.drive import DcDrive
 from dc_servo_friction.core.params import Config
 from dc_servo_friction.core.timing import (
@@ -80,6 +85,7 @@ class DriveNode(ServoNode):
         self.publishers_on_command = 0
         self.last_verdict = Verdict.START
         self.applied_voltage = 0.0
+        self.plant_fault: str | None = None  # why the plant state went non-finite (then the loop ends)
         self._tick: tuple[int, int, int] | None = None  # realtime: (t0, time of the last tick, its sample) [ns]
         for v in Verdict:
             self.counters[f"ticks_{v.value}"] = 0
@@ -151,9 +157,26 @@ class DriveNode(ServoNode):
             else:
                 self.get_logger().info(f"fresh commands at sample {k}: leaving the safe state")
         self.last_verdict = verdict
-        self.plant.step(u)
-        self.applied_voltage = self.plant.applied_voltage
+        p = self.plant
+        if self.plant_fault is not None:
+            return  # frozen at the last finite state until the loop ends
+        before = (p.theta, p.omega, p.current, p.z)
+        p.step(u)
+        if not (math.isfinite(p.theta) and math.isfinite(p.omega) and math.isfinite(p.current)):
+            self._enter_plant_fault(k, u, before)
+        self.applied_voltage = p.applied_voltage
         self.samples += 1
+
+    def _enter_plant_fault(self, k: int, u: float, before: tuple[float, float, float, float]) -> None:
+        """Keep the last finite state, 0 V, and report: the loop then ends with EXIT_PLANT_FAULT."""
+        p = self.plant
+        got = f"theta = {p.theta!r} rad, omega = {p.omega!r} rad/s, i_A = {p.current!r} A"
+        self.plant_fault = f"the plant state went non-finite over sample {k} at {u:g} V ({got})"
+        p.reset(*before)  # applied_voltage 0: the safe state
+        self.safe = True
+        self.get_logger().error(f"{PLANT_FAULT}: {self.plant_fault}: safe state (0 V), the drive stops")
+        self._diag_last_ns = 0  # publish the ERROR now
+        self.maybe_publish_diagnostics()
 
     def _why_safe(self, verdict: Verdict) -> str:
         if verdict is Verdict.BLOCKED:
@@ -173,7 +196,9 @@ class DriveNode(ServoNode):
             self.maybe_publish_diagnostics(now)
 
     def status(self) -> tuple[int, str]:
-        """ERROR for two publishers, WARN in the safe state, OK otherwise."""
+        """ERROR for a plant fault or two publishers, WARN in the safe state, OK otherwise."""
+        if self.plant_fault is not None:
+            return 2, f"{PLANT_FAULT}: {self.plant_fault}"
         if self.publishers_on_command > 1:
             return 2, f"{self.publishers_on_command} publishers on drive/command"
         if self.safe:
@@ -230,7 +255,7 @@ class DriveNode(ServoNode):
             self._run_lockstep(executor, stop)
         else:
             self._run_realtime(executor, stop)
-        return 0
+        return EXIT_PLANT_FAULT if self.plant_fault is not None else 0
 
     def _run_lockstep(self, executor: Any, stop: StopFlag) -> None:
         spin = executor.spin_once
@@ -250,6 +275,8 @@ class DriveNode(ServoNode):
                 if stop:
                     break
             self._advance(k)
+            if self.plant_fault is not None:
+                break
             self._publish_state(k + 1)
             self._publish_friction(k)
             k += 1
@@ -298,6 +325,8 @@ class DriveNode(ServoNode):
             # the deadline (no callback runs in between) for [t_k, t_k+1].
             self._publish_state(k)
             self._advance(k)
+            if self.plant_fault is not None:
+                break
             chores = k
             k += 1
         self.k = k
