@@ -43,6 +43,7 @@ def plant_fault_in(text: str) -> str | None:
             return line[at:].strip()
     return None
 
+
 #: Start of the line with a node's timing report (JSON) that every node prints at shutdown.
 TIMING_JSON = "TIMING_JSON "
 #: Start of the drive's log message once its loop starts (after all its peers are matched).

@@ -80,8 +80,6 @@ def config_values(args: argparse.Namespace) -> dict[str, Value]:
     return values
 
 
-
-
 class Progress:
     """Single-line progress on stderr for long runs (silent when stderr is not a terminal unless forced)."""
 

@@ -18,9 +18,15 @@ friction torque over that period, stamped t_k (the simulated truth, for analysis
   wall time) and counted. A command answering an older sample than k-1 is a deadline miss (held);
   one older than ``timing.command_timeout`` gives 0 V and the status "SAFE STATE" until fresh
   commands return.
-* Two publishers on ``drive/command`` (checked once per diagnostics period): reported as ERROR;
-  ``timing.multiple_publishers = safe_state`` (default) applies 0 V while it lasts, ``first_wins``
-  keeps the first command per sample (later ones for the same sample are dropped and counted).
+* A second source on ``drive/command`` is caught at every tick: by the number of matched
+  publishers (read every tick, a few microseconds), and per sample by a second answer for a sample
+  (duplicate) or one for an older sample (past), which only another publisher sends
+  (core.sources.SourceGuard; catches one in the same process too). ERROR from the first sign;
+  ``timing.multiple_publishers = safe_state`` (default) applies 0 V from the next tick until one
+  publisher is left and two periods have passed without a second answer; ``first_wins`` keeps the
+  first command per sample (later ones are dropped and counted). More than one publisher on
+  ``drive/state`` (another drive, a replay) is reported as ERROR (checked once per diagnostics
+  period).
 * Inputs: non-finite values, wrong arrays or joint name, stamps not on a sample, answering a sample
   not yet published (future) or not newer than the last accepted (past) are dropped and counted.
   The core clamps the voltage to ``drive.voltage_limit`` and never applies a non-finite one.
@@ -43,6 +49,7 @@ from sensor_msgs.msg import JointState
 from dc_servo_friction.contract import DRIVE_STARTED, EXIT_PLANT_FAULT, PLANT_FAULT
 from dc_servo_friction.core.drive import DcDrive
 from dc_servo_friction.core.params import Config
+from dc_servo_friction.core.sources import SourceGuard
 from dc_servo_friction.core.timing import (
     NS_PER_S,
     CommandLatch,
@@ -70,6 +77,8 @@ class DriveNode(ServoNode):
         self.lockstep = self.timing.lockstep
         self.plant = DcDrive(cfg.drive, cfg.friction, self.dt_s)
         self.latch = CommandLatch(self.dt_s, self.timing.command_timeout)
+        self.sources = SourceGuard()
+        self.two_sources = False
         qos = data_qos()
         self.pub_state = self.data_publisher(JointState, "drive/state")
         self.pub_friction = self.data_publisher(JointState, "drive/friction")
@@ -83,6 +92,7 @@ class DriveNode(ServoNode):
         self._pub_ns = [0] * _RING
         self.safe = False
         self.publishers_on_command = 0
+        self.publishers_on_state = 1
         self.last_verdict = Verdict.START
         self.applied_voltage = 0.0
         self.plant_fault: str | None = None  # why the plant state went non-finite (then the loop ends)
@@ -119,6 +129,8 @@ class DriveNode(ServoNode):
             return
         if not self.latch.offer(j, float(msg.effort[0])):
             what = "duplicate" if j == self.latch.newest_k else "past"
+            self.sources.second_answer(self.published)
+            self.count("second_answers")
             self.reject("drive/command", f"{what}: answers sample {j}, already have {self.latch.newest_k}")
             return
         if self.published - j < _RING:
@@ -142,7 +154,22 @@ class DriveNode(ServoNode):
 
     def _advance(self, k: int) -> None:
         """Latch the command for [t_k, t_k+1] and integrate the plant over it."""
-        blocked = self.publishers_on_command > 1 and self.timing.multiple_publishers == "safe_state"
+        n_pub = self.sub_cmd.get_publisher_count()  # a few us: matched writers, kept by the middleware
+        if n_pub > 1 and n_pub != self.publishers_on_command:
+            self.get_logger().error(f"{n_pub} publishers on drive/command at sample {k} (two controllers?)")
+        self.publishers_on_command = n_pub
+        two = n_pub > 1 or self.sources.two_sources(k)
+        if two != self.two_sources:
+            self.two_sources = two
+            if two:
+                self.get_logger().error(
+                    f"a second source on drive/command at sample {k} ({n_pub} publishers, "
+                    f"{self.sources.second_answers} second answers so far): behaviour "
+                    f"timing.multiple_publishers = {self.timing.multiple_publishers}"
+                )
+            else:
+                self.get_logger().info(f"one source on drive/command again at sample {k}")
+        blocked = two and self.timing.multiple_publishers == "safe_state"
         u, verdict = self.latch.latch(k, blocked)
         self.counters[f"ticks_{verdict.value}"] += 1
         if verdict in (Verdict.LATE, Verdict.SAFE):
@@ -180,27 +207,28 @@ class DriveNode(ServoNode):
 
     def _why_safe(self, verdict: Verdict) -> str:
         if verdict is Verdict.BLOCKED:
-            return f"{self.publishers_on_command} publishers on drive/command"
+            return "a second source on drive/command"
         return f"newest command older than timing.command_timeout = {self.timing.command_timeout} s"
 
     # ---- housekeeping -----------------------------------------------------------------------
     def _housekeeping(self, now: int) -> None:
         if self.diagnostics_due(now):
-            n = self.sub_cmd.get_publisher_count()
-            if n > 1 and n != self.publishers_on_command:
-                self.get_logger().error(
-                    f"{n} publishers on drive/command (two controllers?): "
-                    f"behaviour timing.multiple_publishers = {self.timing.multiple_publishers}"
-                )
-            self.publishers_on_command = n
+            m = self.count_publishers("drive/state")
+            if m > 1 and m != self.publishers_on_state:
+                self.get_logger().error(f"{m} publishers on drive/state: another drive (or a replay) on this domain")
+            self.publishers_on_state = m
             self.maybe_publish_diagnostics(now)
 
     def status(self) -> tuple[int, str]:
         """ERROR for a plant fault or two publishers, WARN in the safe state, OK otherwise."""
         if self.plant_fault is not None:
             return 2, f"{PLANT_FAULT}: {self.plant_fault}"
+        if self.two_sources:
+            return 2, "a second source on drive/command (two answers for one sample)"
         if self.publishers_on_command > 1:
             return 2, f"{self.publishers_on_command} publishers on drive/command"
+        if self.publishers_on_state > 1:
+            return 2, f"{self.publishers_on_state} publishers on drive/state"
         if self.safe:
             return 1, "SAFE STATE: 0 V, no fresh command"
         return 0, "running"
@@ -214,6 +242,8 @@ class DriveNode(ServoNode):
             "applied_voltage_v": f"{self.applied_voltage:.6g}",
             "last_verdict": self.last_verdict.value,
             "command_publishers": str(self.publishers_on_command),
+            "state_publishers": str(self.publishers_on_state),
+            "second_source": str(self.two_sources).lower(),
             **self._drift(),
         }
 

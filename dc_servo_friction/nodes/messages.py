@@ -63,9 +63,7 @@ def joint_state() -> JointState:
     return msg
 
 
-def check_joint_state(
-    msg: JointState, required: Iterable[str], longest: Mapping[str, int] | None = None
-) -> str | None:
+def check_joint_state(msg: JointState, required: Iterable[str], longest: Mapping[str, int] | None = None) -> str | None:
     """Return why ``msg`` is invalid, or None.
 
     Valid: name == [JOINT_NAME]; each required field has one entry (up to ``longest[field]`` where

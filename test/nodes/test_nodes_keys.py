@@ -17,7 +17,6 @@ import pytest
 pytest.importorskip("rclpy")
 
 
-
 from dc_servo_friction.core.schema import NODE_KEYS, SCHEMA, keys_for_node
 from dc_servo_friction.rosenv import private_domain_id as fresh_domain
 from dc_servo_friction.rosenv import ros_env

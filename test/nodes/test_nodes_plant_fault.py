@@ -16,9 +16,8 @@ import pytest
 
 pytest.importorskip("rclpy")
 
-from nodes_support import fresh_domain
-
 from dc_servo_friction.contract import PLANT_FAULT, timing_report_in
+from dc_servo_friction.rosenv import private_domain_id as fresh_domain
 from dc_servo_friction.rosenv import ros_env
 
 

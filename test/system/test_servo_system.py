@@ -35,9 +35,7 @@ def test_plan_of_a_subset_counts_its_drive_state_readers_and_orders_the_nodes(tm
     assert full.document()["recorder"]["ros__parameters"]["recorder"]["output"] == str(tmp_path / "bag")
 
 
-@pytest.mark.parametrize(
-    ("nodes", "timing"), [(["drive", "pilot"], "lockstep"), ([], "lockstep"), (None, "sometimes")]
-)
+@pytest.mark.parametrize(("nodes", "timing"), [(["drive", "pilot"], "lockstep"), ([], "lockstep"), (None, "sometimes")])
 def test_plan_refuses_unknown_nodes_and_modes(nodes: list[str] | None, timing: str) -> None:
     with pytest.raises(ValueError, match="expected"):
         plan_nodes({}, timing, nodes=nodes)
