@@ -3,9 +3,13 @@
 from __future__ import annotations
 
 import argparse
+import math
+import os
 import sys
+import tempfile
 from pathlib import Path
 
+from dc_servo_friction.core.limits import check_numerics
 from dc_servo_friction.core.params import Config
 from dc_servo_friction.core.schema import ConfigError, Value, load_config_file, parse_set, validate_value
 
@@ -74,7 +78,8 @@ def config_values(args: argparse.Namespace) -> dict[str, Value]:
             values["compensation.mode"] = validate_value("compensation.mode", args.compensation)
         if getattr(args, "duration", None) is not None:
             values["reference.duration"] = validate_value("reference.duration", args.duration)
-        Config.from_values(values)  # cross-field checks (Fs >= Fc, ...) before anything starts
+        # Cross-field checks (Fs >= Fc, ...) and a trial of the models before anything starts.
+        check_numerics(Config.from_values(values))
     except ConfigError as exc:
         raise CliError(str(exc)) from None
     return values
@@ -95,3 +100,49 @@ class Progress:
             if fraction >= 1.0:
                 sys.stderr.write("\n")
             sys.stderr.flush()
+
+
+def check_int(option: str, value: int | None, low: int, high: int) -> None:
+    """Refuse an integer option outside [low, high] with one line (None: not given)."""
+    if value is not None and not low <= value <= high:
+        raise CliError(f"{option} {value}: out of range: expected {low} to {high}")
+
+
+def check_seconds(option: str, value: float | None) -> None:
+    """Refuse a time option that is not finite and > 0 s with one line (None: not given)."""
+    if value is not None and not (math.isfinite(value) and value > 0.0):
+        raise CliError(f"{option} {value!r}: out of range: expected a finite time > 0 s")
+
+
+def writable_dir(path: Path, option: str) -> Path:
+    """Create ``path`` (with parents) and prove a file can be written in it, before any work.
+
+    Raises:
+        CliError: One line naming the option, the path and why.
+    """
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=path):
+            pass
+    except OSError as exc:
+        raise CliError(f"{option} {path}: cannot write there: {exc.strerror or exc}") from None
+    return path
+
+
+def writable_file(path: Path, option: str) -> Path:
+    """Prove ``path`` can be written (without truncating it), before any work; a file created for this is removed.
+
+    Raises:
+        CliError: One line naming the option, the path and why.
+    """
+    existed = path.exists()
+    try:
+        if path.is_dir():
+            raise IsADirectoryError(21, "is a directory")
+        with path.open("a", encoding="utf-8"):
+            pass
+    except OSError as exc:
+        raise CliError(f"{option} {path}: cannot write it: {exc.strerror or exc}") from None
+    if not existed:
+        os.unlink(path)
+    return path

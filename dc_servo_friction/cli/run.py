@@ -31,8 +31,17 @@ import time
 from pathlib import Path
 
 from dc_servo_friction.cli.analyze import analyze_and_report
-from dc_servo_friction.cli.common import EXIT_USAGE, CliError, add_config_options, config_values
+from dc_servo_friction.cli.common import (
+    EXIT_USAGE,
+    CliError,
+    add_config_options,
+    check_int,
+    check_seconds,
+    config_values,
+    writable_dir,
+)
 from dc_servo_friction.contract import EXIT_PLANT_FAULT, plant_fault_in
+from dc_servo_friction.core.limits import check_memory
 from dc_servo_friction.core.names import STORAGES, TIMING_MODES
 from dc_servo_friction.core.schema import ConfigError
 from dc_servo_friction.system.plan import NODES, STOP_GRACE_S
@@ -40,6 +49,13 @@ from dc_servo_friction.system.servo import ServoSystem
 
 #: Exit code after Ctrl-C or SIGTERM (as a shell reports SIGINT).
 EXIT_INTERRUPTED = 130
+#: Largest ROS_DOMAIN_ID (Fast DDS's port mapping with the default participant ids).
+MAX_DOMAIN_ID = 232
+#: Largest SCHED_FIFO priority on Linux (0: off).
+MAX_RT_PRIORITY = 99
+#: Memory per sample of the largest process of a run [bytes]: the reference samples every loop node
+#: keeps, and the analysis of the bag afterwards (a bound, rounded up).
+RUN_BYTES_PER_SAMPLE = 512
 
 
 def add_parser(parser: argparse.ArgumentParser) -> None:
@@ -54,7 +70,10 @@ def add_parser(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", metavar="DIR", help="run directory: bag, params.yaml, logs/ (default out/run-<time>)")
     parser.add_argument("--storage", choices=STORAGES, default="mcap", help="bag storage (default mcap)")
     parser.add_argument(
-        "--domain-id", type=int, metavar="N", help="ROS_DOMAIN_ID (default: kept if set, else isolated)"
+        "--domain-id",
+        type=int,
+        metavar="N",
+        help=f"ROS_DOMAIN_ID 0..{MAX_DOMAIN_ID} (default: kept if set, else isolated)",
     )
     parser.add_argument("--no-recorder", action="store_true", help="run the four loop nodes only (no bag)")
     parser.add_argument("--timeout", type=float, metavar="S", help="wall-time limit of the run (default generous)")
@@ -164,8 +183,16 @@ def _report_failures(system: ServoSystem, failed: list[tuple[str, int]]) -> None
 
 def run(args: argparse.Namespace) -> int:
     """Run the nodes; exit 0 if every node exited 0 after the reference ended (130: interrupted, 1: failed)."""
+    check_int("--domain-id", args.domain_id, 0, MAX_DOMAIN_ID)
+    check_int("--rt-priority", args.rt_priority, 0, MAX_RT_PRIORITY)
+    check_seconds("--timeout", args.timeout)
     system = _system(args)
     config = system.config
+    try:
+        check_memory(config, RUN_BYTES_PER_SAMPLE, "the reference samples of the nodes and the bag's analysis")
+    except ConfigError as exc:
+        raise CliError(str(exc)) from None
+    writable_dir(system.out, "--out")
     timeout = args.timeout if args.timeout else system.default_timeout_s()
     print(
         f"dc-servo run: {args.timing}, {config.compensation.mode} on {config.reference.name}, "

@@ -18,15 +18,27 @@ from pathlib import Path
 import numpy as np
 
 from dc_servo_friction.analysis.metrics import ratio_vs_none
-from dc_servo_friction.cli.common import CliError, Progress, add_config_options, config_values
+from dc_servo_friction.cli.common import (
+    CliError,
+    Progress,
+    add_config_options,
+    config_values,
+    writable_dir,
+    writable_file,
+)
 from dc_servo_friction.core.controller import MODES
 from dc_servo_friction.core.engine import simulate
 from dc_servo_friction.core.faults import Fault, parse_fault, post_fault_metrics, simulate_faults
+from dc_servo_friction.core.limits import check_memory
 from dc_servo_friction.core.names import FAULT_KINDS, STORAGES
 from dc_servo_friction.core.params import Config
 from dc_servo_friction.core.reference import SCALES
 from dc_servo_friction.core.schema import ConfigError, resolve
 from dc_servo_friction.sweep.row import result_row
+
+#: Memory of one simulated sample while it is recorded [bytes]: the loop's row of Python floats,
+#: then the signal arrays (a bound, rounded up).
+SIMULATE_BYTES_PER_SAMPLE = 1024
 
 
 def add_parser(parser: argparse.ArgumentParser) -> None:
@@ -113,9 +125,13 @@ def run(args: argparse.Namespace) -> int:
     if faults and args.out:
         raise CliError("--fault: runs with faults are not written as bags (--out); use --json")
     timeout_s = float(resolve(values)["timing.command_timeout"])  # type: ignore[arg-type]
-    out_dir = Path(args.out) if args.out else None
-    if out_dir is not None:
-        out_dir.mkdir(parents=True, exist_ok=True)
+    try:
+        check_memory(base, SIMULATE_BYTES_PER_SAMPLE, "the recorded signals")
+    except ConfigError as exc:
+        raise CliError(str(exc)) from None
+    out_dir = writable_dir(Path(args.out), "--out") if args.out else None
+    if args.json:
+        writable_file(Path(args.json), "--json")
     rows: list[dict[str, object]] = []
     diverged = False
     for amp in amplitudes:

@@ -17,6 +17,7 @@ computed from sample k is applied from sample k+1 on).
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -202,8 +203,12 @@ class GainDecision:
         return text
 
 
+@functools.lru_cache(maxsize=64)
 def schedule_gain(drive: DriveParams, control: ControlParams, scale_rad: float) -> GainDecision:
     """Schedule Kp for the reference scale and enforce the margins by ``control.stability_policy``.
+
+    Cached (the arguments are frozen): the load-time check, the engine and every node of one
+    configuration search the margins once.
 
     Raises:
         ConfigError: the policy is ``refuse`` and the scheduled gain violates the margins.

@@ -685,8 +685,13 @@ def load_config_file(path: str | Path, node_name: str | None = None) -> dict[str
     except OSError as exc:
         msg = f"{file}: cannot read config file: {exc.strerror or exc}"
         raise ConfigError(msg) from None
+    from dc_servo_friction.core.yamlstrict import StrictYamlError, load
+
     try:
-        data = yaml.safe_load(text)
+        data = load(text)
+    except StrictYamlError as exc:
+        msg = f"{file}: {exc}"
+        raise ConfigError(msg) from None
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f" at line {mark.line + 1}" if mark is not None else ""
