@@ -44,6 +44,7 @@ from dc_servo_friction.contract import EXIT_PLANT_FAULT, plant_fault_in
 from dc_servo_friction.core.limits import check_memory
 from dc_servo_friction.core.names import STORAGES, TIMING_MODES
 from dc_servo_friction.core.schema import ConfigError
+from dc_servo_friction.domainlock import DomainInUseError, claim
 from dc_servo_friction.system.plan import NODES, STOP_GRACE_S
 from dc_servo_friction.system.servo import ServoSystem
 
@@ -182,10 +183,34 @@ def _report_failures(system: ServoSystem, failed: list[tuple[str, int]]) -> None
 
 
 def run(args: argparse.Namespace) -> int:
-    """Run the nodes; exit 0 if every node exited 0 after the reference ended (130: interrupted, 1: failed)."""
+    """Run the nodes on a domain of their own; exit 0 if every node exited 0 after the reference ended.
+
+    130: interrupted, 1: failed. The domain is locked for the run (:mod:`dc_servo_friction.domainlock`):
+    a domain the user chose that another run holds is refused at once; without a choice the first
+    free one is taken.
+    """
     check_int("--domain-id", args.domain_id, 0, MAX_DOMAIN_ID)
     check_int("--rt-priority", args.rt_priority, 0, MAX_RT_PRIORITY)
     check_seconds("--timeout", args.timeout)
+    chosen = args.domain_id
+    if chosen is None and os.environ.get("ROS_DOMAIN_ID"):
+        text = os.environ["ROS_DOMAIN_ID"]
+        if not text.isdigit():
+            raise CliError(f"ROS_DOMAIN_ID={text!r}: expected an integer 0 to {MAX_DOMAIN_ID}")
+        chosen = int(text)
+        check_int("ROS_DOMAIN_ID", chosen, 0, MAX_DOMAIN_ID)
+    try:
+        lock = claim(chosen, NODES, out=str(args.out or ""))
+    except DomainInUseError as exc:
+        raise CliError(str(exc)) from None
+    try:
+        args.domain_id = lock.domain
+        return _run(args)
+    finally:
+        lock.release()
+
+
+def _run(args: argparse.Namespace) -> int:
     system = _system(args)
     config = system.config
     try:

@@ -1,0 +1,98 @@
+"""One system per domain: a second `dc-servo run` on the domain of a running one is refused at once.
+
+The first run holds the lock of its domain (dc_servo_friction.domainlock) for its whole run and
+completes with a clean bag; the second, on the same ROS_DOMAIN_ID, exits 2 within 10 s with one
+line naming the domain, the namespace and the first run's nodes. Without a ROS_DOMAIN_ID a run takes
+the first free domain, so it runs beside the first.
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+pytest.importorskip("rclpy")
+
+from dc_servo_friction.bag.align import read_bag
+from dc_servo_friction.contract import DRIVE_STARTED
+from dc_servo_friction.domainlock import claim, holder
+from dc_servo_friction.rosenv import private_domain_id as fresh_domain
+from dc_servo_friction.rosenv import ros_env
+
+FIRST_S = 12.0
+
+
+def _run_cmd(out: Path, *extra: str) -> list[str]:
+    return [sys.executable, "-m", "dc_servo_friction.cli.main", "run", "--out", str(out), "--quiet", *extra]
+
+
+def test_a_second_run_on_the_same_domain_is_refused_and_the_first_completes(tmp_path: Path) -> None:
+    domain = fresh_domain()
+    env = ros_env(domain_id=domain, force_localhost=True)
+    first_out = tmp_path / "first"
+    first = subprocess.Popen(
+        # Real time: it lasts its 12 s of wall time, however fast the second one starts.
+        _run_cmd(first_out, "--duration", str(FIRST_S), "--timing", "realtime"),
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        deadline = time.monotonic() + 120.0
+        drive_log = first_out / "logs" / "drive.log"
+        while not (drive_log.exists() and DRIVE_STARTED in drive_log.read_text(encoding="utf-8")):
+            assert first.poll() is None, first.communicate()
+            assert time.monotonic() < deadline, "the first run's drive did not start"
+            time.sleep(0.1)
+        assert holder(domain)["pid"] == first.pid
+        started = time.monotonic()
+        second = subprocess.run(
+            _run_cmd(tmp_path / "second", "--duration", "2"),
+            env=env,
+            capture_output=True,
+            text=True,
+            timeout=60.0,
+            check=False,
+        )
+        took = time.monotonic() - started
+        _, first_err = first.communicate(timeout=180.0)
+    finally:
+        if first.poll() is None:
+            first.kill()
+            first.wait()
+    assert second.returncode == 2, second.stderr
+    lines = second.stderr.strip().splitlines()
+    assert len(lines) == 1, second.stderr
+    assert f"ROS_DOMAIN_ID={domain}, namespace /: another system runs there" in lines[0]
+    assert f"pid {first.pid}" in lines[0]
+    assert "drive" in lines[0]
+    assert "controller" in lines[0]
+    assert took < 10.0, took
+    assert not (tmp_path / "second").exists()
+    assert first.returncode == 0, first_err[-3000:]
+    run = read_bag(first_out / "bag")
+    assert not any("truncated" in w for w in run.warnings), run.warnings
+    assert run.counts["reference"] == FIRST_S * 1000 + 1, run.counts
+    # Without SCHED_FIFO the loaded machine makes the drive skip periods; every sample it published is answered.
+    assert run.counts["drive/state"] > 0.5 * FIRST_S * 1000, run.counts
+    assert run.counts["drive/command"] >= run.counts["drive/state"] - 2, run.counts
+
+
+def test_claim_without_a_choice_takes_a_free_domain() -> None:
+    a = claim(None, ["drive"])
+    try:
+        b = claim(None, ["drive"])
+        try:
+            assert a.domain != b.domain
+        finally:
+            b.release()
+        with pytest.raises(RuntimeError, match=f"ROS_DOMAIN_ID={a.domain}, namespace /: another system"):
+            claim(a.domain, ["controller"])
+    finally:
+        a.release()
+    claim(a.domain, ["controller"]).release()  # free again
