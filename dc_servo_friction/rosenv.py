@@ -38,6 +38,16 @@ def private_domain_id() -> int:
     return PRIVATE_DOMAIN_RANGE.start + (os.getpid() * 13 + next(_PRIVATE)) % span
 
 
+def apply_network_defaults() -> None:
+    """Loopback-only discovery for this process unless the user chose a range (before ``rclpy.init``).
+
+    The single node executables and `dc-servo play/echo/topics` call it, so they apply the default of
+    the processes `dc-servo run` starts (:func:`ros_env`); the domain stays the user's (they must meet
+    the run they look at).
+    """
+    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+
+
 def ros_env(
     base: Mapping[str, str] | None = None,
     domain_id: int | None = None,

@@ -16,6 +16,7 @@ from typing import Any
 
 from dc_servo_friction.cli.common import CliError
 from dc_servo_friction.contract import UnknownMessageTypeError, message_class
+from dc_servo_friction.rosenv import apply_network_defaults
 
 
 def to_plain(value: Any) -> Any:
@@ -79,6 +80,7 @@ def run(args: argparse.Namespace) -> int:
 
     topic = "/" + args.topic.strip("/")
     stop: list[int] = []
+    apply_network_defaults()
     rclpy.init(args=["dc-servo-echo"], signal_handler_options=SignalHandlerOptions.NO)
     previous = {s: signal.signal(s, lambda signum, _f: stop.append(signum)) for s in (signal.SIGINT, signal.SIGTERM)}
     try:

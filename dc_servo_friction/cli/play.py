@@ -19,6 +19,7 @@ from typing import Any
 from dc_servo_friction.cli.analyze import BAG_HELP
 from dc_servo_friction.cli.common import CliError
 from dc_servo_friction.contract import UnknownMessageTypeError, message_class
+from dc_servo_friction.rosenv import apply_network_defaults
 
 #: History depth of every republished topic.
 DEPTH = 1000
@@ -97,6 +98,7 @@ def run(args: argparse.Namespace) -> int:
     from rclpy.utilities import try_shutdown
 
     stop: list[int] = []
+    apply_network_defaults()
     rclpy.init(args=["dc-servo-play"], signal_handler_options=SignalHandlerOptions.NO)
     previous = {s: signal.signal(s, lambda signum, _f: stop.append(signum)) for s in (signal.SIGINT, signal.SIGTERM)}
     published = 0

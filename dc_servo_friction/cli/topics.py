@@ -17,6 +17,7 @@ from typing import Any
 
 from dc_servo_friction.cli.common import CliError
 from dc_servo_friction.contract import TOPIC_BY_NAME, TOPICS, UnknownMessageTypeError, message_class
+from dc_servo_friction.rosenv import apply_network_defaults
 
 
 def contract_table() -> str:
@@ -55,6 +56,7 @@ def live_topics(duration_s: float) -> list[tuple[str, str, int, float]]:
     from rclpy.utilities import try_shutdown
 
     stop: list[int] = []
+    apply_network_defaults()
     rclpy.init(args=["dc-servo-topics"], signal_handler_options=SignalHandlerOptions.NO)
     previous = {s: signal.signal(s, lambda signum, _f: stop.append(signum)) for s in (signal.SIGINT, signal.SIGTERM)}
     try:

@@ -34,7 +34,7 @@ from rclpy.utilities import try_shutdown
 
 from dc_servo_friction.core.schema import ConfigError
 from dc_servo_friction.nodes.base import ServoNode
-from dc_servo_friction.rosenv import SUPERVISOR_ENV
+from dc_servo_friction.rosenv import SUPERVISOR_ENV, apply_network_defaults
 
 #: Exit code of a node refused because of a bad parameter (as the CLI).
 EXIT_CONFIG = 2
@@ -146,6 +146,7 @@ def run_node(name: str, factory: Callable[[], ServoNode], argv: list[str] | None
     """Process entry point of a node: init, build, loop, report, shut down; return the exit code."""
     args = sys.argv if argv is None else argv
     stop = StopFlag()
+    apply_network_defaults()
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     signal.signal(signal.SIGINT, stop.set)
     signal.signal(signal.SIGTERM, stop.set)
