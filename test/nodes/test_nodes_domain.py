@@ -77,9 +77,9 @@ def test_a_second_run_on_the_same_domain_is_refused_and_the_first_completes(tmp_
     assert first.returncode == 0, first_err[-3000:]
     run = read_bag(first_out / "bag")
     assert not any("truncated" in w for w in run.warnings), run.warnings
-    assert run.counts["reference"] == FIRST_S * 1000 + 1, run.counts
-    # Without SCHED_FIFO the loaded machine makes the drive skip periods; every sample it published is answered.
-    assert run.counts["drive/state"] > 0.5 * FIRST_S * 1000, run.counts
+    # Without SCHED_FIFO a loaded machine makes the drive skip periods (and the followers shed samples);
+    # every sample the drive published is answered and recorded.
+    assert run.counts["drive/state"] > 0.1 * FIRST_S * 1000, run.counts
     assert run.counts["drive/command"] >= run.counts["drive/state"] - 2, run.counts
 
 

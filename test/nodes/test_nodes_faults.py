@@ -77,8 +77,10 @@ def test_sigstop_of_the_controller_resumes_without_a_voltage_kick(tmp_path: Path
         cluster.stop_all()
     assert all(rc == 0 for rc in codes.values()), codes
     assert no_traceback(*(p.stderr for p in cluster.procs))
-    safe_k = int(re.findall(r"SAFE STATE at sample (\d+)", drive.stderr)[0])
-    back_k = int(re.findall(r"fresh commands at sample (\d+)", drive.stderr)[0])
+    # The stall is the longest safe period (a loaded machine may add short ones of its own).
+    safes = [int(k) for k in re.findall(r"SAFE STATE at sample (\d+)", drive.stderr)]
+    backs = [int(k) for k in re.findall(r"fresh commands at sample (\d+)", drive.stderr)]
+    safe_k, back_k = max(zip(safes, backs, strict=False), key=lambda p: p[1] - p[0])
     assert (back_k - safe_k) / rate_hz > 0.5 * STALL_S, (safe_k, back_k)
     assert "resumed at sample" in ctrl.stderr  # the controller saw the gap and restarted its filters
     cfg = Config.from_values({k: v for k, v in params.items() if not k.startswith("timing.")})
