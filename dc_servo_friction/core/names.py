@@ -26,3 +26,5 @@ ENGINE_BACKENDS: tuple[str, ...] = ("compiled", "python")
 STORAGES: tuple[str, ...] = ("mcap", "sqlite3")
 #: The node executables (and node names) of one axis, in start order.
 NODE_NAMES: tuple[str, ...] = ("drive", "model", "controller", "reference", "recorder")
+#: Kinds of fault the offline fault injection (``dc-servo simulate --fault KIND@T:D``) knows.
+FAULT_KINDS: tuple[str, ...] = ("stall", "drop", "delay", "block")

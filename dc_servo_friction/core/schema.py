@@ -474,7 +474,9 @@ NODE_KEYS: dict[str, tuple[str, ...]] = {
         "timing.multiple_publishers",
         "timing.settle",
     ),
-    "controller": _select(*_CONTROL_LOOP, *_LOOP_NODE, "timing.stamp_tolerance", "timing.model_timeout"),
+    "controller": _select(
+        *_CONTROL_LOOP, *_LOOP_NODE, "timing.command_timeout", "timing.stamp_tolerance", "timing.model_timeout"
+    ),
     "model": _select(
         *_CONTROL_LOOP,
         *_LOOP_NODE,
@@ -721,8 +723,13 @@ def load_config_file(
     except OSError as exc:
         msg = f"{file}: cannot read config file: {exc.strerror or exc}"
         raise ConfigError(msg) from None
+    from dc_servo_friction.core.yamlstrict import StrictYamlError, load
+
     try:
-        data = yaml.safe_load(text)
+        data = load(text)
+    except StrictYamlError as exc:
+        msg = f"{file}: {exc}"
+        raise ConfigError(msg) from None
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f" at line {mark.line + 1}" if mark is not None else ""

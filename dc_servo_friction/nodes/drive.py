@@ -1,7 +1,8 @@
 """The `drive` node: the simulated DC drive with LuGre friction (core.drive.DcDrive) on ROS topics.
 
-Sample k (stamp t_k = k dt) is published on ``drive/state`` at t_k; the plant then integrates
-[t_k, t_k+1] with the command answering sample k-1 held (core.engine's one period of computation
+Sample k (stamp t_k = k dt) is published on ``drive/state`` at t_k, with the voltage the plant
+applied over [t_k-1, t_k] as its second effort entry (contract.DRIVE_STATE_EFFORT); the plant then
+integrates [t_k, t_k+1] with the command answering sample k-1 held (core.engine's one period of computation
 delay; the command latch is core.timing.CommandLatch). ``drive/friction`` carries the mean
 friction torque over that period, stamped t_k (the simulated truth, for analysis only).
 
@@ -24,16 +25,27 @@ friction torque over that period, stamped t_k (the simulated truth, for analysis
   wall time) and counted. A command answering an older sample than k-1 is a deadline miss (held);
   one older than ``timing.command_timeout`` gives 0 V and the status "SAFE STATE" until fresh
   commands return.
-* Two publishers on ``drive/command`` (checked once per diagnostics period): reported as ERROR;
-  ``timing.multiple_publishers = safe_state`` (default) applies 0 V while it lasts, ``first_wins``
-  keeps the first command per sample (later ones for the same sample are dropped and counted).
+* A second source on ``drive/command`` is caught at every tick: by the number of matched
+  publishers (read every tick, a few microseconds), and per sample by a second answer for a sample
+  (duplicate) or one for an older sample (past), which only another publisher sends
+  (core.sources.SourceGuard; catches one in the same process too). ERROR from the first sign;
+  ``timing.multiple_publishers = safe_state`` (default) applies 0 V from the next tick until one
+  publisher is left and two periods have passed without a second answer; ``first_wins`` keeps the
+  first command per sample (later ones are dropped and counted). More than one publisher on
+  ``drive/state`` (another drive, a replay) is reported as ERROR (checked once per diagnostics
+  period).
 * Inputs: non-finite values, wrong arrays or joint name, stamps not on a sample, answering a sample
   not yet published (future) or not newer than the last accepted (past) are dropped and counted.
   The core clamps the voltage to ``drive.voltage_limit`` and never applies a non-finite one.
+* The plant stays finite: should a period's integration give a non-finite state anyway, the drive
+  keeps the last finite state (never published otherwise), applies 0 V, reports ERROR (diagnostics
+  and one ``PLANT FAULT`` line, contract.PLANT_FAULT) and exits with contract.EXIT_PLANT_FAULT, so
+  a supervisor stops the run at once.
 """
 
 from __future__ import annotations
 
+import math
 import sys
 import time
 from collections import deque
@@ -42,9 +54,10 @@ from typing import Any
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
-from dc_servo_friction.contract import DRIVE_STARTED
+from dc_servo_friction.contract import DRIVE_STARTED, EXIT_PLANT_FAULT, PLANT_FAULT
 from dc_servo_friction.core.drive import DcDrive
 from dc_servo_friction.core.params import Config
+from dc_servo_friction.core.sources import SourceGuard
 from dc_servo_friction.core.timing import (
     NS_PER_S,
     CommandLatch,
@@ -76,6 +89,8 @@ class DriveNode(ServoNode):
         self.lockstep = self.timing.lockstep
         self.plant = DcDrive(cfg.drive, cfg.friction, self.dt_s)
         self.latch = CommandLatch(self.dt_s, self.timing.command_timeout)
+        self.sources = SourceGuard()
+        self.two_sources = False
         qos = data_qos()
         self.pub_state = self.data_publisher(JointState, "drive/state")
         self.pub_friction = self.data_publisher(JointState, "drive/friction")
@@ -85,14 +100,16 @@ class DriveNode(ServoNode):
         self._friction_msg = joint_state()
         self._clock_msg = Clock()
         # Lock-step: the samples published but maybe not yet answered (two are in flight), to re-offer.
-        self._in_flight: deque[tuple[int, float, float, float]] = deque(maxlen=2)
+        self._in_flight: deque[tuple[int, float, float, float, float]] = deque(maxlen=2)
         self.k = 0  # next sample to publish
         self.published = -1  # last published sample
         self._pub_ns = [0] * _RING
         self.safe = False
         self.publishers_on_command = 0
+        self.publishers_on_state = 1
         self.last_verdict = Verdict.START
         self.applied_voltage = 0.0
+        self.plant_fault: str | None = None  # why the plant state went non-finite (then the loop ends)
         self._tick: tuple[int, int, int] | None = None  # realtime: (t0, time of the last tick, its sample) [ns]
         for v in Verdict:
             self.counters[f"ticks_{v.value}"] = 0
@@ -111,6 +128,7 @@ class DriveNode(ServoNode):
         old = self.plant
         self.plant = DcDrive(config.drive, config.friction, self.dt_s)
         self.plant.reset(old.theta, old.omega, old.current, old.z)
+        self.plant.applied_voltage = old.applied_voltage  # still the voltage of the period that ended
         self.latch.timeout_s = self.timing.command_timeout
 
     # ---- inputs -----------------------------------------------------------------------------
@@ -129,10 +147,14 @@ class DriveNode(ServoNode):
             self.reject("drive/command", f"future: answers sample {j}, newest published is {self.published}")
             return
         if not self.latch.offer(j, float(msg.effort[0])):
-            if j == self.latch.newest_k:  # answered again (a re-offered sample, or a second controller)
+            if j == self.latch.newest_k and float(msg.effort[0]) == self.latch.newest_voltage:
+                # The same answer again: the controller answers a re-offered lock-step sample once more.
                 self.count("duplicate_commands")
                 return
-            self.reject("drive/command", f"past: answers sample {j}, already have {self.latch.newest_k}")
+            what = "duplicate" if j == self.latch.newest_k else "past"
+            self.sources.second_answer(self.published)
+            self.count("second_answers")
+            self.reject("drive/command", f"{what}: answers sample {j}, already have {self.latch.newest_k}")
             return
         if self.published - j < _RING:
             self.stat("command_latency").add((now - self._pub_ns[j % _RING]) / NS_PER_S)
@@ -142,21 +164,21 @@ class DriveNode(ServoNode):
         p = self.plant
         m = self._state_msg
         set_stamp(m, stamp_ns(k, self.dt_s))
-        m.position, m.velocity, m.effort = [p.theta], [p.omega], [p.current]
+        m.position, m.velocity, m.effort = [p.theta], [p.omega], [p.current, p.applied_voltage]
         self._pub_ns[k % _RING] = time.monotonic_ns()
         self.published = k
         self.pub_state.publish(m)
         if self.lockstep:
-            self._in_flight.append((k, p.theta, p.omega, p.current))
+            self._in_flight.append((k, p.theta, p.omega, p.current, p.applied_voltage))
 
     def _reoffer(self) -> None:
         """Lock-step: publish the unanswered samples again (a peer whose reader matched late gets them now)."""
         answered = -1 if self.latch.newest_k is None else self.latch.newest_k
         m = joint_state()
-        for k, theta, omega, current in self._in_flight:
+        for k, theta, omega, current, applied in self._in_flight:
             if k > answered:
                 set_stamp(m, stamp_ns(k, self.dt_s))
-                m.position, m.velocity, m.effort = [theta], [omega], [current]
+                m.position, m.velocity, m.effort = [theta], [omega], [current, applied]
                 self.pub_state.publish(m)
                 self.count("reoffered_samples")
 
@@ -168,7 +190,22 @@ class DriveNode(ServoNode):
 
     def _advance(self, k: int) -> None:
         """Latch the command for [t_k, t_k+1] and integrate the plant over it."""
-        blocked = self.publishers_on_command > 1 and self.timing.multiple_publishers == "safe_state"
+        n_pub = self.sub_cmd.get_publisher_count()  # a few us: matched writers, kept by the middleware
+        if n_pub > 1 and n_pub != self.publishers_on_command:
+            self.get_logger().error(f"{n_pub} publishers on drive/command at sample {k} (two controllers?)")
+        self.publishers_on_command = n_pub
+        two = n_pub > 1 or self.sources.two_sources(k)
+        if two != self.two_sources:
+            self.two_sources = two
+            if two:
+                self.get_logger().error(
+                    f"a second source on drive/command at sample {k} ({n_pub} publishers, "
+                    f"{self.sources.second_answers} second answers so far): behaviour "
+                    f"timing.multiple_publishers = {self.timing.multiple_publishers}"
+                )
+            else:
+                self.get_logger().info(f"one source on drive/command again at sample {k}")
+        blocked = two and self.timing.multiple_publishers == "safe_state"
         u, verdict = self.latch.latch(k, blocked)
         self.counters[f"ticks_{verdict.value}"] += 1
         if verdict in (Verdict.LATE, Verdict.SAFE):
@@ -183,31 +220,51 @@ class DriveNode(ServoNode):
             else:
                 self.get_logger().info(f"fresh commands at sample {k}: leaving the safe state")
         self.last_verdict = verdict
-        self.plant.step(u)
-        self.applied_voltage = self.plant.applied_voltage
+        p = self.plant
+        if self.plant_fault is not None:
+            return  # frozen at the last finite state until the loop ends
+        before = (p.theta, p.omega, p.current, p.z)
+        p.step(u)
+        if not (math.isfinite(p.theta) and math.isfinite(p.omega) and math.isfinite(p.current)):
+            self._enter_plant_fault(k, u, before)
+        self.applied_voltage = p.applied_voltage
         self.samples += 1
+
+    def _enter_plant_fault(self, k: int, u: float, before: tuple[float, float, float, float]) -> None:
+        """Keep the last finite state, 0 V, and report: the loop then ends with EXIT_PLANT_FAULT."""
+        p = self.plant
+        got = f"theta = {p.theta!r} rad, omega = {p.omega!r} rad/s, i_A = {p.current!r} A"
+        self.plant_fault = f"the plant state went non-finite over sample {k} at {u:g} V ({got})"
+        p.reset(*before)  # applied_voltage 0: the safe state
+        self.safe = True
+        self.get_logger().error(f"{PLANT_FAULT}: {self.plant_fault}: safe state (0 V), the drive stops")
+        self._diag_last_ns = 0  # publish the ERROR now
+        self.maybe_publish_diagnostics()
 
     def _why_safe(self, verdict: Verdict) -> str:
         if verdict is Verdict.BLOCKED:
-            return f"{self.publishers_on_command} publishers on drive/command"
+            return "a second source on drive/command"
         return f"newest command older than timing.command_timeout = {self.timing.command_timeout} s"
 
     # ---- housekeeping -----------------------------------------------------------------------
     def _housekeeping(self, now: int) -> None:
         if self.diagnostics_due(now):
-            n = self.sub_cmd.get_publisher_count()
-            if n > 1 and n != self.publishers_on_command:
-                self.get_logger().error(
-                    f"{n} publishers on drive/command (two controllers?): "
-                    f"behaviour timing.multiple_publishers = {self.timing.multiple_publishers}"
-                )
-            self.publishers_on_command = n
+            m = self.count_publishers("drive/state")
+            if m > 1 and m != self.publishers_on_state:
+                self.get_logger().error(f"{m} publishers on drive/state: another drive (or a replay) on this domain")
+            self.publishers_on_state = m
             self.maybe_publish_diagnostics(now)
 
     def status(self) -> tuple[int, str]:
-        """ERROR for two publishers, WARN in the safe state, OK otherwise."""
+        """ERROR for a plant fault or two publishers, WARN in the safe state, OK otherwise."""
+        if self.plant_fault is not None:
+            return 2, f"{PLANT_FAULT}: {self.plant_fault}"
+        if self.two_sources:
+            return 2, "a second source on drive/command (two answers for one sample)"
         if self.publishers_on_command > 1:
             return 2, f"{self.publishers_on_command} publishers on drive/command"
+        if self.publishers_on_state > 1:
+            return 2, f"{self.publishers_on_state} publishers on drive/state"
         if self.safe:
             return 1, "SAFE STATE: 0 V, no fresh command"
         return 0, "running"
@@ -221,6 +278,8 @@ class DriveNode(ServoNode):
             "applied_voltage_v": f"{self.applied_voltage:.6g}",
             "last_verdict": self.last_verdict.value,
             "command_publishers": str(self.publishers_on_command),
+            "state_publishers": str(self.publishers_on_state),
+            "second_source": str(self.two_sources).lower(),
             **self._drift(),
         }
 
@@ -285,7 +344,7 @@ class DriveNode(ServoNode):
             self._run_lockstep(executor, stop)
         else:
             self._run_realtime(executor, stop)
-        return 0
+        return EXIT_PLANT_FAULT if self.plant_fault is not None else 0
 
     def _run_lockstep(self, executor: Any, stop: StopFlag) -> None:
         spin = executor.spin_once
@@ -309,6 +368,8 @@ class DriveNode(ServoNode):
                 if stop:
                     break
             self._advance(k)
+            if self.plant_fault is not None:
+                break
             self._publish_state(k + 1)
             self._publish_friction(k)
             k += 1
@@ -357,6 +418,8 @@ class DriveNode(ServoNode):
             # the deadline (no callback runs in between) for [t_k, t_k+1].
             self._publish_state(k)
             self._advance(k)
+            if self.plant_fault is not None:
+                break
             chores = k
             k += 1
         self.k = k
