@@ -130,7 +130,9 @@ def writable_dir(path: Path, option: str) -> Path:
 
 
 def writable_file(path: Path, option: str) -> Path:
-    """Prove ``path`` can be written (without truncating it), before any work; a file created for this is removed.
+    """Prove ``path`` can be written (its directory created, the file not truncated), before any work.
+
+    A file created for this is removed again.
 
     Raises:
         CliError: One line naming the option, the path and why.
@@ -139,6 +141,7 @@ def writable_file(path: Path, option: str) -> Path:
     try:
         if path.is_dir():
             raise IsADirectoryError(21, "is a directory")
+        path.parent.mkdir(parents=True, exist_ok=True)  # as the final write does
         with path.open("a", encoding="utf-8"):
             pass
     except OSError as exc:
