@@ -1,18 +1,23 @@
-"""Real-time run of the four loop nodes, then faults on the same processes (to keep the suite fast).
+"""Real-time runs of the loop nodes: every sample arrives, and each fault is handled, one test per fault.
 
-1. A 2 s real-time run (250 Hz, see RATE_HZ) delivers every sample on every topic. Tolerance: the drive may skip whole
-   periods when this shared 2-core machine deschedules it for more than a period (each one is
-   counted in its skipped_periods); every sample it published is answered, and the reference and
-   the model publish every sample regardless (they catch up). So: reference and model/state have
-   all n samples, drive/state has at least n minus the drive's skipped periods, and at least 80 %
-   of n (a bound that only a heavily overloaded machine misses).
-2. A second publisher on drive/command is detected (ERROR diagnostics, safe state by default);
-   NaN, wrong joint name, wrong length and future stamps on drive/command are dropped and counted.
-3. SIGKILL of the controller: the drive applies 0 V (safe state) within timing.command_timeout.
-4. A new controller: fresh commands end the safe state.
-5. SIGKILL of the model (model_following): u_comp fades out by exp(-dt/FALLBACK_TAU_S) per sample.
-6. The drive restarted: the controller resets (no stale filter state) and answers the new drive.
-7. SIGINT: every node exits 0 without a traceback.
+* A 2 s real-time run (250 Hz, see RATE_HZ) delivers every sample on every topic. Tolerance: the drive may
+  skip whole periods when the machine deschedules it for more than a period (each one is counted in its
+  skipped_periods); every sample it published is answered, and the reference and the model publish every
+  sample regardless (they catch up). So: reference and model/state have all n samples, drive/state has at
+  least n minus the drive's skipped periods, and at least 80 % of n (a bound that only a heavily overloaded
+  machine misses).
+* A second publisher on drive/command is detected (ERROR diagnostics, safe state by default); NaN, wrong
+  joint name, wrong length and future stamps on drive/command are dropped and counted.
+* SIGKILL of the controller: the drive applies 0 V (safe state) within timing.command_timeout.
+* A new controller: fresh commands end the safe state.
+* SIGKILL of the model (model_following): u_comp fades out by exp(-dt/FALLBACK_TAU_S) per sample.
+* The drive restarted: the controller resets (no stale filter state) and answers the new drive.
+* SIGINT at the end of every test: every node still running exits 0 without a traceback.
+
+The fault tests run the model, the controller and the drive (the reference node only publishes the
+reference for the recorder; the controller and the model compute it from the core). Every wait is on an
+event with a timeout: probe messages, diagnostics or a node's log line. The checks that nothing more
+arrives wait for the drive's own later samples, which keep coming at the loop rate.
 """
 
 from __future__ import annotations
@@ -20,8 +25,11 @@ from __future__ import annotations
 import itertools
 import math
 import re
-import time
+from collections.abc import Iterator, Mapping
+from contextlib import contextmanager
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -34,12 +42,15 @@ from sensor_msgs.msg import JointState
 from dc_servo_friction.core.controller import FALLBACK_TAU_S
 from dc_servo_friction.rosenv import private_domain_id as fresh_domain
 from dc_servo_friction.system import Probe, stamps_ns
+from dc_servo_friction.system.process import NodeProcess
 
 DURATION_S = 2.0
 #: 250 Hz rather than 1 kHz: the in-test probe (Python, one thread) records seven topics and must
-#: keep up on a shared 2-core machine; the 1 kHz figures are the benchmark's (benchmarks/bench_ros.py).
+#: keep up with the nodes on a shared machine; the 1 kHz figures are the benchmark's (benchmarks/bench_ros.py).
 RATE_HZ = 250.0
 DT_NS = round(1e9 / RATE_HZ)
+#: Samples of one run.
+N = round(DURATION_S * RATE_HZ) + 1
 TIMEOUT_S = 0.05
 TOPICS = (
     "drive/state",
@@ -50,40 +61,127 @@ TOPICS = (
     "drive/friction",
     "controller/compensation",
 )
+PARAMS: dict[str, Any] = {
+    "timing.mode": "realtime",
+    "timing.wait_subscribers": 1,
+    "timing.command_timeout": TIMEOUT_S,
+    "reference.duration": DURATION_S,
+    "control.rate_hz": RATE_HZ,
+    "compensation.mode": "model_following",  # the model is on the loop: its loss is tested too
+    # SCHED_FIFO (as root; a warning and ordinary scheduling otherwise): the other processes on the
+    # machine must not turn the loop into a skipped-period count.
+    "timing.rt_priority": 10,
+}
+#: Drive samples the probe waits for after an event before it counts what arrived (0.5 s of the loop):
+#: whatever a killed node had sent before it died has reached the probe by then.
+SETTLE = round(0.5 * RATE_HZ)
+#: Further drive samples during which nothing more may arrive (0.3 s of the loop).
+QUIET = round(0.3 * RATE_HZ)
+#: Drive samples answered before a fault is injected: the loop runs.
+RUNNING = 50
+WAIT_S = 30.0
 
 
 def _ks(msgs: list[JointState], n: int) -> list[int]:
     return sorted({round(s / DT_NS) for s in stamps_ns(msgs) if s < n * DT_NS})
 
 
-def test_realtime_run_samples_and_faults(tmp_path: Path) -> None:
+def _k_of(msg: JointState) -> int:
+    """Sample index of a message (from its stamp)."""
+    return round(stamps_ns([msg])[0] / DT_NS)
+
+
+def _newest_k(msgs: list[JointState]) -> int:
+    """Sample index of the newest message (-1 before the first)."""
+    return _k_of(msgs[-1]) if msgs else -1
+
+
+@dataclass
+class Loop:
+    """The node processes of one test, the probe in their domain and what it records (topic -> messages)."""
+
+    cluster: Cluster
+    probe: Probe
+    rec: dict[str, list[Any]]
+    nodes: dict[str, NodeProcess]
+
+    def start(self, exe: str, params: Mapping[str, Any] | None = None) -> NodeProcess:
+        """Start one more node with the test parameters (``params`` on top); it replaces its namesake."""
+        node = self.cluster.start(exe, {**PARAMS, **(params or {})})
+        self.nodes[exe] = node
+        return node
+
+    def start_drive(self) -> NodeProcess:
+        """Start the drive; it waits for a drive/state reader per running follower and controller, plus the probe."""
+        readers = sum(1 for name, p in self.nodes.items() if name != "drive" and p.poll() is None) + 1
+        return self.start("drive", {"timing.drive_state_subscribers": readers})
+
+    def wait_running(self, samples: int = RUNNING) -> None:
+        """Wait until the controller has answered ``samples`` drive samples and the drive runs on fresh commands."""
+        drive = self.nodes["drive"]
+        self.probe.wait_for(lambda: len(self.rec["drive/command"]) >= samples, WAIT_S, "the loop to run")
+        self.probe.wait_for(
+            lambda: "fresh commands" in drive.stderr or "SAFE" not in drive.stderr, 5.0, "normal running"
+        )
+
+    def wait_drive_sample(self, k: int, what: str) -> None:
+        """Wait until the probe has the drive's sample ``k`` (or a later one)."""
+        self.probe.wait_for(lambda: _newest_k(self.rec["drive/state"]) >= k, WAIT_S, what)
+
+    def stop_all_exit_0(self, killed: tuple[NodeProcess, ...] = ()) -> None:
+        """SIGINT every node still running: each exits 0 and no node wrote a traceback (``killed`` were SIGKILLed)."""
+        codes = self.cluster.stop_all()
+        for i, p in enumerate(self.cluster.procs):
+            if any(p is k for k in killed):
+                codes.pop(f"{p.name}#{i}")
+        assert all(rc == 0 for rc in codes.values()), codes
+        assert no_traceback(*(p.stderr for p in self.cluster.procs))
+
+
+@contextmanager
+def loop_nodes(tmp_path: Path, nodes: tuple[str, ...] = ("model", "controller")) -> Iterator[Loop]:
+    """The probe, then ``nodes`` and the drive in a private domain; every process stopped on exit."""
     domain = fresh_domain()
-    params = {
-        "timing.mode": "realtime",
-        "timing.wait_subscribers": 1,
-        "timing.command_timeout": TIMEOUT_S,
-        "reference.duration": DURATION_S,
-        "control.rate_hz": RATE_HZ,
-        "compensation.mode": "model_following",  # the model is on the loop: its loss is tested too
-        # SCHED_FIFO (as root; a warning and ordinary scheduling otherwise): the other tests and
-        # sessions on this 2-core machine must not turn a 1 kHz loop into a skipped-period count.
-        "timing.rt_priority": 10,
-    }
     cluster = Cluster(domain, tmp_path)
     probe = Probe(domain, rt_priority=5)  # the probe records 7 kHz: it must not starve behind the nodes
     rec = {t: probe.record(t, JointState) for t in TOPICS}
     probe.record("diagnostics", DiagnosticArray)
-    n = round(DURATION_S * RATE_HZ) + 1
+    loop = Loop(cluster, probe, rec, {})
     try:
-        ref = cluster.start("reference", params)
-        model = cluster.start("model", params)
-        ctrl = cluster.start("controller", params)
-        drive = cluster.start("drive", {**params, "timing.drive_state_subscribers": 4})
-        # --- 1. the 2 s run
+        for name in nodes:
+            loop.start(name)
+        loop.start_drive()
+        yield loop
+    finally:
+        probe.close()
+        cluster.stop_all()
+
+
+def _kill_controller_until_safe(loop: Loop) -> int:
+    """SIGKILL the running controller and wait for the drive's safe state; return its sample."""
+    drive, probe = loop.nodes["drive"], loop.probe
+    safe_before = drive.stderr.count("SAFE STATE")
+    loop.nodes["controller"].kill()
+    probe.wait_for(lambda: drive.stderr.count("SAFE STATE") > safe_before, 5.0, "the drive's safe state")
+    return int(re.findall(r"SAFE STATE at sample (\d+)", drive.stderr)[-1])
+
+
+def _fallback_k(ctrl: NodeProcess) -> int:
+    """Sample of the controller's newest model_following fallback (from its log)."""
+    return int(re.findall(r"no model/state for sample (\d+): u_comp fades out", ctrl.stderr)[-1])
+
+
+def test_a_realtime_run_delivers_every_sample_on_every_topic(tmp_path: Path) -> None:
+    n = N
+    with loop_nodes(tmp_path, nodes=("reference", "model", "controller")) as loop:
+        probe, rec, ref, drive = loop.probe, loop.rec, loop.nodes["reference"], loop.nodes["drive"]
         probe.wait_for(lambda: ref.proc.poll() is not None, 60.0, "the reference to finish")
         assert ref.proc.returncode == 0, ref.stderr
-        probe.wait_for(lambda: len(_ks(rec["model/state"], n)) >= n, 30.0, "every model sample")
-        probe.spin_for(0.2)
+        probe.wait_for(lambda: len(_ks(rec["model/state"], n)) >= n, WAIT_S, "every model sample")
+        probe.wait_for(lambda: len(_ks(rec["reference"], n)) >= n, WAIT_S, "every reference sample")
+        # Each topic is reliable and in order: once a sample past the run is in, every sample of the run is.
+        for topic in ("drive/state", "drive/friction", "drive/command", "controller/compensation"):
+            probe.wait_for(lambda t=topic: _newest_k(rec[t]) >= n, WAIT_S, f"{topic} past sample {n}")
         ks = {t: _ks(rec[t], n) for t in TOPICS}
         assert ks["reference"] == list(range(n))
         assert ks["model/state"] == list(range(n))
@@ -96,7 +194,18 @@ def test_realtime_run_samples_and_faults(tmp_path: Path) -> None:
         assert ks["drive/friction"] == ks["drive/state"]
         assert len(ks["drive/command"]) >= got - 2  # every published sample is answered
         assert ks["controller/compensation"] == ks["drive/command"]
-        # --- 2. second publisher and bad messages on drive/command
+        # Enough samples for the drive's timing report below (it counts every sample it ran).
+        probe.wait_for(lambda: min(len(rec["drive/state"]), len(rec["drive/command"])) > n, WAIT_S, f"{n} samples")
+        loop.stop_all_exit_0()
+    rep = drive.timing_report()
+    assert rep["samples"] > n
+    assert rep["command_latency_s"]["n"] > 0.9 * n
+
+
+def test_a_second_publisher_and_bad_commands_on_drive_command_are_detected(tmp_path: Path) -> None:
+    with loop_nodes(tmp_path) as loop:
+        probe, rec = loop.probe, loop.rec
+        loop.wait_running()
         pub = probe.publisher("drive/command", JointState)
         probe.wait_for(
             lambda: any(d.get("command_publishers") == "2" for d in probe.diagnostics_of("drive")),
@@ -126,55 +235,70 @@ def test_realtime_run_samples_and_faults(tmp_path: Path) -> None:
         assert last.get("drive/command: non-finite", "0") != "0", last
         assert math.isfinite(float(last["applied_voltage_v"]))
         probe.node.destroy_publisher(pub)
-        # --- 3. controller killed: safe state within the timeout
         probe.wait_for(
             lambda: probe.diagnostics_of("drive")[-1].get("command_publishers") == "1", 20.0, "one publisher again"
         )
-        probe.wait_for(lambda: "fresh commands" in drive.stderr or "SAFE" not in drive.stderr, 5.0, "normal running")
-        safe_before = drive.stderr.count("SAFE STATE")
-        ctrl.kill()
-        probe.wait_for(lambda: drive.stderr.count("SAFE STATE") > safe_before, 5.0, "the drive's safe state")
-        probe.spin_for(0.5)  # commands still in flight to the probe
+        loop.stop_all_exit_0()
+
+
+def test_the_drive_is_safe_within_the_command_timeout_after_the_controller_is_killed(tmp_path: Path) -> None:
+    with loop_nodes(tmp_path) as loop:
+        probe, rec = loop.probe, loop.rec
+        loop.wait_running()
+        ctrl = loop.nodes["controller"]
+        safe_k = _kill_controller_until_safe(loop)
+        loop.wait_drive_sample(safe_k + SETTLE, "the drive's samples after its safe state")
         n_cmd = len(rec["drive/command"])
-        probe.spin_for(0.3)
+        loop.wait_drive_sample(safe_k + SETTLE + QUIET, "more of the drive's samples")
         assert len(rec["drive/command"]) == n_cmd, "commands after the controller was killed"
-        last_cmd_k = round(stamps_ns(rec["drive/command"][-1:])[0] / DT_NS)
-        safe_k = int(re.findall(r"SAFE STATE at sample (\d+)", drive.stderr)[-1])
+        last_cmd_k = _newest_k(rec["drive/command"])
         # The command answering k-1 is due at tick k; after command_timeout more the drive is safe.
         assert (safe_k - 1 - last_cmd_k) * DT_NS * 1e-9 <= TIMEOUT_S + DT_NS * 1e-9 + 1e-12, (safe_k, last_cmd_k)
         probe.wait_for(
             lambda: probe.diagnostics_of("drive")[-1].get("safe_state") == "true", 20.0, "safe_state in diagnostics"
         )
         assert probe.diagnostics_of("drive")[-1]["applied_voltage_v"] == "0"
-        # --- 4. a new controller: fresh commands end the safe state
-        ctrl2 = cluster.start("controller", params)
-        probe.wait_for(lambda: "fresh commands" in drive.stderr.split("SAFE STATE")[-1], 30.0, "fresh commands")
-        # --- 5. model killed: u_comp fades out (no jump), reported
+        loop.stop_all_exit_0(killed=(ctrl,))
+
+
+def test_a_new_controller_ends_the_safe_state(tmp_path: Path) -> None:
+    with loop_nodes(tmp_path) as loop:
+        loop.wait_running()
+        ctrl, drive = loop.nodes["controller"], loop.nodes["drive"]
+        _kill_controller_until_safe(loop)
+        loop.start("controller")
+        loop.probe.wait_for(lambda: "fresh commands" in drive.stderr.split("SAFE STATE")[-1], WAIT_S, "fresh commands")
+        loop.stop_all_exit_0(killed=(ctrl,))
+
+
+def test_u_comp_fades_out_without_a_jump_after_the_model_is_killed(tmp_path: Path) -> None:
+    with loop_nodes(tmp_path) as loop:
+        probe, rec = loop.probe, loop.rec
+        loop.wait_running()
+        ctrl, model = loop.nodes["controller"], loop.nodes["model"]
+        fallbacks_before = ctrl.stderr.count("u_comp fades out")
         model.kill()
-        killed_at = time.monotonic()
-        probe.wait_for(lambda: "u_comp fades out" in ctrl2.stderr, 10.0, "the controller's fallback")
-        probe.spin_for(0.5)
-        after = [
-            m.effort[0]
-            for m, at in zip(rec["controller/compensation"], probe.arrivals["controller/compensation"], strict=True)
-            if at > killed_at + 0.3
-        ]
+        probe.wait_for(lambda: ctrl.stderr.count("u_comp fades out") > fallbacks_before, 10.0, "the fallback")
+        first_k = _fallback_k(ctrl)
+        probe.wait_for(
+            lambda: _newest_k(rec["controller/compensation"]) >= first_k + SETTLE, WAIT_S, "compensation samples"
+        )
+        assert "model/state back" not in ctrl.stderr.split("u_comp fades out")[-1], ctrl.stderr[-2000:]
+        fallback_k = _fallback_k(ctrl)
+        # From the last sample computed with a model sample on: the fade starts from its u_comp.
+        after = [m.effort[0] for m in rec["controller/compensation"] if _k_of(m) >= fallback_k - 1]
         fade = math.exp(-DT_NS * 1e-9 / FALLBACK_TAU_S)
         assert after, "no compensation samples after the model was killed"
         # The documented bound: |u_comp| shrinks by exp(-dt/tau) per sample, so no voltage jump.
         assert all(abs(b - a * fade) <= 1e-12 for a, b in itertools.pairwise(after)), after[:5]
-        # --- 6. drive restarted: the controller resets its filters (no stale state)
-        assert drive.stop() == 0
-        cluster.start("drive", {**params, "timing.drive_state_subscribers": 2})
-        probe.wait_for(lambda: "drive restarted" in ctrl2.stderr, 30.0, "the controller to see the drive restart")
-        codes = cluster.stop_all()
-    finally:
-        probe.close()
-        cluster.stop_all()
-    codes.pop("controller#2")  # SIGKILLed on purpose
-    codes.pop("model#1")
-    assert all(rc == 0 for rc in codes.values()), codes
-    assert no_traceback(*(p.stderr for p in cluster.procs))
-    rep = drive.timing_report()
-    assert rep["samples"] > n
-    assert rep["command_latency_s"]["n"] > 0.9 * n
+        loop.stop_all_exit_0(killed=(model,))
+
+
+def test_the_controller_resets_when_the_drive_restarts(tmp_path: Path) -> None:
+    with loop_nodes(tmp_path) as loop:
+        loop.wait_running()
+        ctrl = loop.nodes["controller"]
+        assert loop.nodes["drive"].stop() == 0
+        loop.start_drive()
+        loop.probe.wait_for(lambda: "drive restarted" in ctrl.stderr, WAIT_S, "the controller to see the drive restart")
+        loop.stop_all_exit_0()
