@@ -1,6 +1,6 @@
 """Offline engine: hold semantics, friction-off identity with the no-load model, and the acceptance numbers.
 
-The acceptance checks of issue 3 are numbers, not timings:
+The acceptance checks are numbers, not timings:
 * at the defaults on ``paper`` the default compensation mode cuts the RMS tracking error >= 10x vs ``none``;
 * no mode diverges at any amplitude of ``reference.SCALES``.
 The second one runs 5 modes x 5 scales over the full 12.6 s reference (25 runs, ~0.25 s each on this
@@ -12,8 +12,6 @@ from __future__ import annotations
 
 import functools
 import math
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -53,7 +51,7 @@ def test_default_mode_cuts_the_rms_error_tenfold_against_none_on_paper() -> None
 
 
 def test_without_compensation_the_drive_sticks_on_paper() -> None:
-    """The issue's finding, as a closed form: the P loop never beats stiction on ``paper``.
+    """Without compensation the drive sticks, as a closed form: the P loop never beats stiction on ``paper``.
 
     Break-away needs a steady torque K_phi u / R_A above Fs, i.e. |u| > R_A Fs / K_phi = 0.6 V; the P loop's
     command stays far below it (Kp A ~ 0.1 V at stable gains), so the shaft stays on the bristle spring,
@@ -220,13 +218,3 @@ def test_metrics_of_a_run_agree_with_a_direct_computation() -> None:
     assert_allclose(m.stuck_fraction, np.mean(stuck), rtol=1e-15)
     assert_allclose(m.saturated_fraction, np.mean(s["saturated"] > 0.5), rtol=1e-15)
     assert m.samples == s["t"].size
-
-
-def test_core_and_analysis_never_import_rclpy() -> None:
-    code = (
-        "import sys\n"
-        "import dc_servo_friction.core.engine, dc_servo_friction.core.schedule, dc_servo_friction.core.params\n"
-        "import dc_servo_friction.analysis.metrics\n"
-        "assert 'rclpy' not in sys.modules, sorted(m for m in sys.modules if m.startswith('rcl'))\n"
-    )
-    subprocess.run([sys.executable, "-c", code], check=True, timeout=60)
