@@ -1,4 +1,4 @@
-"""`make soak`: a long real-time run of all five nodes; writes SOAK.md (issue 7, "Load").
+"""`make soak`: a long real-time run of all five nodes; writes SOAK.md.
 
 Checks what a long run must keep flat: each node's resident memory (growth <= 5 % from 10 s after
 start to the end), the recorder's queue, and that the recorder keeps up: every drive/state sample

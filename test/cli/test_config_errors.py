@@ -1,7 +1,7 @@
 """`dc-servo` input handling: bad files, keys, types and values are refused with exit code 2.
 
-Issue 7, bad input: every bad file, key, type or value is refused before
-anything starts, with exit code 2 and one line that names the file, the key, the value and the allowed range.
+Every bad file, key, type or value is refused before anything starts, with exit code 2 and one line that
+names the file, the key, the value and the allowed range.
 
 The CLI runs in-process (``main(argv)``) with pytest's capsys; two end-to-end subprocess checks live in
 test_simulate_cli.py.

@@ -37,8 +37,8 @@ def test_config_error_is_a_value_error() -> None:
     assert issubclass(ConfigError, ValueError)
 
 
-def test_defaults_are_the_reference_plant_of_the_issue() -> None:
-    """Drive and friction defaults are fixed by the issue (the reference plant); sigma1 = sqrt(sigma0 J)."""
+def test_defaults_are_the_reference_plant() -> None:
+    """Drive and friction defaults are the reference plant (fixed values); sigma1 = sqrt(sigma0 J)."""
     cfg = Config()
     d, f = cfg.drive, cfg.friction
     assert (d.R_A, d.L_A, d.K_phi, d.J, d.voltage_limit, d.current_limit) == (2.0, 4.0e-3, 0.1, 2.0e-4, 24.0, 5.0)

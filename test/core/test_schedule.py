@@ -217,14 +217,14 @@ def test_max_gain_is_the_largest_gain_meeting_both_margins(cname: str) -> None:
     assert above.gain_margin_db < c.min_gain_margin_db or above.phase_margin_deg < c.min_phase_margin_deg
 
 
-def test_max_gain_at_the_issue_settings_is_set_by_the_30_degree_phase_margin() -> None:
+def test_max_gain_at_1_khz_with_a_1_ms_filter_is_set_by_the_30_degree_phase_margin() -> None:
     """ωc = 3 ωN, T_F = 1 ms, 1 kHz, GM >= 6 dB, PM >= 30 deg on the reference plant."""
     d = DriveParams()
     c = ControlParams(rate_hz=1000.0, T_F=1.0e-3, wc_ratio=3.0, min_gain_margin_db=6.0, min_phase_margin_deg=30.0)
     k = max_gain(d, c)
     _, pm, _, _ = scipy_margins(k, d, c)
     assert pm == pytest.approx(30.0, abs=1e-3)
-    assert 8.0 < k < 16.0  # the issue's "stable Kp is only about 8-16 V/rad at ωc = 3 ωN, T_F = 1 ms"
+    assert 8.0 < k < 16.0  # stable Kp is only about 8-16 V/rad at ωc = 3 ωN, T_F = 1 ms
 
 
 def test_max_gain_follows_the_required_margins() -> None:
@@ -279,7 +279,7 @@ def test_requested_gain_rejects_a_bad_scale(x_d: float) -> None:
         requested_gain(ControlParams(), x_d)
 
 
-ISSUE_CONTROL = ControlParams(
+CONTROL_1KHZ = ControlParams(
     rate_hz=1000.0,
     T_F=1.0e-3,
     wc_ratio=3.0,
@@ -291,7 +291,7 @@ ISSUE_CONTROL = ControlParams(
 
 
 def test_schedule_keeps_a_gain_inside_the_margins() -> None:
-    d, c = DriveParams(), ISSUE_CONTROL  # paper law: Kp = 0.1 V / 1e-2 rad = 10 V/rad < limit (11.4)
+    d, c = DriveParams(), CONTROL_1KHZ  # paper law: Kp = 0.1 V / 1e-2 rad = 10 V/rad < limit (11.4)
     decision = schedule_gain(d, c, 1.0e-2)
     assert decision.kp == pytest.approx(10.0, rel=1e-15)
     assert decision.requested == decision.kp
@@ -302,7 +302,7 @@ def test_schedule_keeps_a_gain_inside_the_margins() -> None:
 
 
 def test_clamp_policy_clamps_to_the_margin_limit_and_says_so() -> None:
-    d, c = DriveParams(), replace(ISSUE_CONTROL, stability_policy="clamp")
+    d, c = DriveParams(), replace(CONTROL_1KHZ, stability_policy="clamp")
     decision = schedule_gain(d, c, 1.0e-3)  # paper law asks 0.1 V / 1e-3 rad = 100 V/rad
     limit = max_gain(d, c)
     assert decision.requested == pytest.approx(100.0, rel=1e-12)
@@ -316,7 +316,7 @@ def test_clamp_policy_clamps_to_the_margin_limit_and_says_so() -> None:
 
 
 def test_refuse_policy_refuses_with_the_reason() -> None:
-    d, c = DriveParams(), replace(ISSUE_CONTROL, stability_policy="refuse")
+    d, c = DriveParams(), replace(CONTROL_1KHZ, stability_policy="refuse")
     with pytest.raises(ConfigError) as info:
         schedule_gain(d, c, 1.0e-3)
     msg = str(info.value)

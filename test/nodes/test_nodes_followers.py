@@ -1,4 +1,4 @@
-"""An overloaded follower sheds load, and counts it (issue 7, "Load"; the 1 kHz soak).
+"""An overloaded follower sheds load, and counts it (as in the 1 kHz soak, benchmarks/soak.py).
 
 The model and the reference follow the drive in real time. A follower that cannot keep up must
 neither build a backlog (memory, a stale model, a shutdown stuck behind thousands of publishes)

@@ -1,4 +1,4 @@
-"""Real time at 1 kHz under a CPU hog (issue 7, "Load"): the loop keeps running, misses are counted, nothing breaks.
+"""Real time at 1 kHz under a CPU hog: the loop keeps running, misses are counted, nothing breaks.
 
 The four loop nodes run in real time at the default 1 kHz with ordinary scheduling (no real-time
 priority: the worst case a user meets), while a bounded busy loop started by this test occupies a core.

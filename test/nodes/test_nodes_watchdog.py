@@ -1,4 +1,4 @@
-"""Shutdown is bounded (issue 4): a node stuck after SIGINT exits 1 after timing.stop_timeout with its stacks.
+"""Shutdown is bounded: a node stuck after SIGINT exits 1 after timing.stop_timeout with its stacks.
 
 The watchdog is the one a node arms (nodes.process.StopFlag / arm_stop_watchdog). The stuck part is
 a C call that keeps the GIL (``ctypes.PyDLL``): the worst case, in which no Python thread could
