@@ -11,10 +11,13 @@ Where the executables land, by install path:
   and the winner would depend on setuptools' command order.
 
 Name, version, description, maintainer and license come from package.xml, the one manifest ROS tools read.
+The executables' names come from ``dc_servo_friction/core/names.py``, run as a file: it imports nothing, so
+neither the package nor its dependencies are imported at build time.
 """
 
 from __future__ import annotations
 
+import runpy
 import xml.etree.ElementTree as ET
 from glob import glob
 from pathlib import Path
@@ -29,10 +32,11 @@ except ImportError:  # setuptools < 70.1 keeps bdist_wheel in the wheel package
 HERE = Path(__file__).resolve().parent
 MANIFEST = ET.parse(HERE / "package.xml").getroot()
 PACKAGE = MANIFEST.findtext("name", "").strip()
+NAMES = runpy.run_path(str(HERE / PACKAGE / "core" / "names.py"))
 #: One executable per node; ``ros2 run dc_servo_friction <name>`` starts ``dc_servo_friction.nodes.<name>:main``.
-NODES = ("drive", "model", "controller", "reference", "recorder")
+NODES: tuple[str, ...] = NAMES["NODE_NAMES"]
 #: The user-facing CLI.
-CLI = "dc-servo"
+CLI: str = NAMES["CLI_NAME"]
 EXECUTABLES = (*NODES, CLI)
 LIB_DIR = f"lib/{PACKAGE}"
 

@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from dc_servo_friction.core.names import NODE_NAMES
 from dc_servo_friction.rosenv import private_domain_id as fresh_domain
 from dc_servo_friction.rosenv import ros_env
 from dc_servo_friction.system.plan import node_command, ros_args, stop_rank
@@ -22,7 +23,7 @@ from dc_servo_friction.system.process import NodeProcess
 from dc_servo_friction.system.stop import stop_in_order
 
 #: The four loop nodes (the recorder has tests of its own).
-NODE_EXES = ("drive", "model", "controller", "reference")
+NODE_EXES = tuple(n for n in NODE_NAMES if n != "recorder")
 
 
 @dataclass

@@ -1,11 +1,18 @@
-"""The one list of every named choice: compensation modes, references, schedules, timing modes, storages.
+"""The one list of every named choice: nodes, compensation modes, references, schedules, timing modes, storages.
 
 The schema (:mod:`dc_servo_friction.core.schema`) takes its ``choices`` from here, and so do the core, the
-nodes, the CLI, the benchmarks and the tests. Add a name here and nowhere else.
+nodes, the CLI, the benchmarks, the tests and ``setup.py``. Add a name here and nowhere else.
+
+This module imports nothing: ``setup.py`` runs it as a file (``runpy.run_path``) to name the executables,
+before the package's dependencies are installed.
 """
 
 from __future__ import annotations
 
+#: The node executables: ``ros2 run dc_servo_friction <name>`` starts ``dc_servo_friction.nodes.<name>:main``.
+NODE_NAMES: tuple[str, ...] = ("drive", "model", "controller", "reference", "recorder")
+#: The user-facing command (``dc_servo_friction.cli.main:main``).
+CLI_NAME = "dc-servo"
 #: Friction compensation modes (``compensation.mode``): the paper's two readings of eqs. 9-10 and baselines.
 COMPENSATION_MODES: tuple[str, ...] = ("none", "inverse_model", "model_following", "integral", "lugre_feedforward")
 #: Sources of u_hat_A in ``inverse_model`` (``compensation.u_hat_source``).

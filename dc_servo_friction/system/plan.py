@@ -16,17 +16,22 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from dc_servo_friction.core.names import STORAGES, TIMING_MODES
+from dc_servo_friction.core.names import NODE_NAMES, STORAGES, TIMING_MODES
 from dc_servo_friction.core.schema import NODE_KEYS, SCHEMA, Value, nest, node_only_keys, validate_value
 
-#: Spawn order: the recorder first (it subscribes to everything), the drive last (it waits anyway).
-NODES: tuple[str, ...] = ("recorder", "model", "controller", "reference", "drive")
-#: Stop order after the run: the loop first, the recorder last.
-STOP_ORDER: tuple[str, ...] = ("drive", "controller", "model", "reference", "recorder")
 #: The nodes on the loop's critical path (drive -> controller -> drive).
 CRITICAL_NODES: tuple[str, ...] = ("drive", "controller")
+#: Spawn order of :data:`~dc_servo_friction.core.names.NODE_NAMES`: the recorder first (it subscribes to
+#: everything), the drive last (it waits anyway).
+NODES: tuple[str, ...] = tuple(sorted(NODE_NAMES, key=lambda n: (n == "drive", n != "recorder")))
+#: Stop order after the run: the critical path first, the recorder last.
+STOP_ORDER: tuple[str, ...] = (
+    *CRITICAL_NODES,
+    *(n for n in NODE_NAMES if n not in {*CRITICAL_NODES, "recorder"}),
+    "recorder",
+)
 #: The nodes that subscribe to ``drive/state`` (the drive waits for each before sample 0).
-DRIVE_STATE_READERS: tuple[str, ...] = ("recorder", "model", "controller", "reference")
+DRIVE_STATE_READERS: tuple[str, ...] = tuple(n for n in NODES if n != "drive")
 #: After the run: SIGINT, then SIGTERM after this long [s] (the loop nodes; the recorder gets
 #: RECORDER_GRACE_S to close its bag). Above every node's timing.stop_timeout, so a node stuck in
 #: its teardown reports itself (stacks, exit 1) before it is escalated.

@@ -12,9 +12,11 @@ Notes for whoever extends this: colcon-core needs setuptools < 80 (``colcon buil
 
 from __future__ import annotations
 
+import ast
 import configparser
 import json
 import os
+import runpy
 import shutil
 import subprocess
 import sys
@@ -26,16 +28,16 @@ import pytest
 
 import dc_servo_friction
 from dc_servo_friction.cli.main import SUBCOMMANDS
+from dc_servo_friction.core import names
+from dc_servo_friction.core.names import CLI_NAME, NODE_NAMES
 from dc_servo_friction.core.schema import SCHEMA
 from dc_servo_friction.rosenv import ros_env
 
 REPO = Path(__file__).resolve().parents[2]
 PACKAGE = "dc_servo_friction"
-#: The executables issue 2 asks for: one per node, and the user-facing CLI.
-NODES = ("drive", "model", "controller", "reference", "recorder")
-CLI = "dc-servo"
-EXECUTABLES = (*NODES, CLI)
-#: exec_depends package.xml must declare (issue 2).
+#: The executables we ship: one per node, and the user-facing CLI.
+EXECUTABLES = (*NODE_NAMES, CLI_NAME)
+#: exec_depends package.xml must declare: what the nodes import at run time.
 EXEC_DEPENDS = {"rclpy", "std_msgs", "sensor_msgs", "diagnostic_msgs", "rosgraph_msgs"}
 EXEC_DEPENDS |= {"python3-numpy", "python3-scipy"}
 #: Seconds an installed executable may take to answer --version/--help on a busy machine.
@@ -104,6 +106,14 @@ def test_launcher_is_an_executable_shell_script_that_execs_its_own_console_scrip
     assert subprocess.run(["sh", "-n", str(launcher)], check=False).returncode == 0
 
 
+def test_setup_py_can_run_names_py_as_a_file_because_it_imports_nothing() -> None:
+    tree = ast.parse(Path(names.__file__).read_text(encoding="utf-8"))
+    imports = [ast.unparse(n) for n in ast.walk(tree) if isinstance(n, ast.Import | ast.ImportFrom)]
+    assert imports == ["from __future__ import annotations"], imports
+    ran = runpy.run_path(names.__file__)
+    assert (ran["NODE_NAMES"], ran["CLI_NAME"]) == (NODE_NAMES, CLI_NAME)
+
+
 def test_there_is_one_launcher_per_executable() -> None:
     assert sorted(path.name for path in (REPO / "launchers").iterdir()) == sorted(EXECUTABLES)
 
@@ -170,7 +180,7 @@ def test_ament_marker_manifest_and_config_are_installed(install) -> None:
     assert (share / "ament_index/resource_index/packages" / PACKAGE).is_file()
     assert (share / PACKAGE / "package.xml").read_bytes() == (REPO / "package.xml").read_bytes()
     source_configs = sorted(path.name for path in (REPO / "config").glob("*.yaml"))
-    assert source_configs, "config/ has no *.yaml parameter files (issue 2 ships them in share/<pkg>/config)"
+    assert source_configs, "config/ has no *.yaml parameter files (installed into share/<pkg>/config)"
     assert sorted(path.name for path in (share / PACKAGE / "config").glob("*.yaml")) == source_configs
 
 
@@ -201,7 +211,7 @@ print(json.dumps(scripts))
 
 
 def test_installed_cli_runs_like_ros2_run_starts_it(install) -> None:
-    dc_servo = str(install.executable(CLI))
+    dc_servo = str(install.executable(CLI_NAME))
     version = run([dc_servo, "--version"], env=install.env, cwd=install.prefix)
     assert version.returncode == 0, version.stderr
     assert version.stdout.strip() == f"dc-servo {dc_servo_friction.__version__}"
@@ -230,7 +240,7 @@ def test_colcon_symlink_install_runs_the_source_in_place(colcon_symlink_install)
     install = colcon_symlink_install
     for name in EXECUTABLES:
         install.executable(name)
-    done = run([str(install.executable(CLI)), "--version"], env=install.env, cwd=install.prefix)
+    done = run([str(install.executable(CLI_NAME)), "--version"], env=install.env, cwd=install.prefix)
     assert done.returncode == 0, done.stderr
     located = python_in(install, "import dc_servo_friction; print(dc_servo_friction.__file__)")
     assert located.returncode == 0, located.stderr
