@@ -3,7 +3,7 @@
 #   ros2 run dc_servo_friction drive --ros-args --params-file config/dc_servo.yaml
 #   dc-servo simulate --config config/dc_servo.yaml     (dc-servo run --config ... as well)
 #
-# "/**" holds every key of the one schema (dc_servo_friction/core/schema.py; `dc-servo params`
+# "/**" holds every key of the one schema (dc_servo_friction/core/schema/; `dc-servo params`
 # lists units, ranges and descriptions); each node declares only the keys it uses (NODE_KEYS there).
 # The per-node sections repeat the node-only parameters (timing.*, recorder.*) only that node uses.
 # Regenerate: python -c "from dc_servo_friction.system.plan import write_default_config as w; w()"
