@@ -9,12 +9,12 @@ unless ``--type`` names it. The subscription is reliable if every publisher is, 
 from __future__ import annotations
 
 import argparse
-import signal
 import sys
 import time
 from typing import Any
 
 from dc_servo_friction.cli.common import CliError
+from dc_servo_friction.cli.ros_session import ros_session
 from dc_servo_friction.contract import UnknownMessageTypeError, message_class
 
 
@@ -71,62 +71,49 @@ def add_parser(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Echo the topic until SIGINT/SIGTERM (or one message with --once); exit 2 if it never appears."""
-    import rclpy
-    from rclpy.executors import SingleThreadedExecutor
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-    from rclpy.signals import SignalHandlerOptions
-    from rclpy.utilities import try_shutdown
 
     topic = "/" + args.topic.strip("/")
-    stop: list[int] = []
-    rclpy.init(args=["dc-servo-echo"], signal_handler_options=SignalHandlerOptions.NO)
-    previous = {s: signal.signal(s, lambda signum, _f: stop.append(signum)) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
-        node = rclpy.create_node("dc_servo_echo")
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        msgtype = args.type
-        deadline = time.monotonic() + args.timeout
-        infos: list[Any] = []
-        while not stop:
-            infos = node.get_publishers_info_by_topic(topic)
-            if infos and (msgtype or infos[0].topic_type):
-                msgtype = msgtype or infos[0].topic_type
-                break
-            if time.monotonic() > deadline:
-                raise CliError(f"{topic}: no publisher within {args.timeout:g} s (is the system running?)")
-            executor.spin_once(timeout_sec=0.05)
-        if stop:
-            return 0
-        reliable = all(i.qos_profile.reliability == ReliabilityPolicy.RELIABLE for i in infos)
-        qos = QoSProfile(
-            history=HistoryPolicy.KEEP_LAST,
-            depth=100,
-            reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
-            durability=DurabilityPolicy.VOLATILE,
-        )
-        count = [0]
+        with ros_session("dc_servo_echo") as ros:
+            node, executor, stop = ros.node, ros.executor, ros.stop
+            msgtype = args.type
+            deadline = time.monotonic() + args.timeout
+            infos: list[Any] = []
+            while not stop:
+                infos = node.get_publishers_info_by_topic(topic)
+                if infos and (msgtype or infos[0].topic_type):
+                    msgtype = msgtype or infos[0].topic_type
+                    break
+                if time.monotonic() > deadline:
+                    raise CliError(f"{topic}: no publisher within {args.timeout:g} s (is the system running?)")
+                executor.spin_once(timeout_sec=0.05)
+            if stop:
+                return 0
+            reliable = all(i.qos_profile.reliability == ReliabilityPolicy.RELIABLE for i in infos)
+            qos = QoSProfile(
+                history=HistoryPolicy.KEEP_LAST,
+                depth=100,
+                reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+                durability=DurabilityPolicy.VOLATILE,
+            )
+            count = [0]
 
-        def on_message(msg: Any) -> None:
-            if stop or (args.once and count[0]):
-                return
-            print(format_message(msg, args.field), flush=True)
-            count[0] += 1
-            if args.once:
-                stop.append(0)
+            def on_message(msg: Any) -> None:
+                if stop or (args.once and count[0]):
+                    return
+                print(format_message(msg, args.field), flush=True)
+                count[0] += 1
+                if args.once:
+                    stop.append(0)
 
-        try:
-            cls = message_class(msgtype)
-        except UnknownMessageTypeError as exc:
-            raise CliError(str(exc)) from None
-        node.create_subscription(cls, topic, on_message, qos)
-        while not stop:
-            executor.spin_once(timeout_sec=0.05)
-        node.destroy_node()
+            try:
+                cls = message_class(msgtype)
+            except UnknownMessageTypeError as exc:
+                raise CliError(str(exc)) from None
+            node.create_subscription(cls, topic, on_message, qos)
+            while not stop:
+                executor.spin_once(timeout_sec=0.05)
     except BrokenPipeError:  # `dc-servo echo ... | head`
         sys.stderr.close()
-    finally:
-        try_shutdown()
-        for s, handler in previous.items():
-            signal.signal(s, handler)
     return 0

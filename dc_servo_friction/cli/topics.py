@@ -10,12 +10,12 @@ measured rate.
 from __future__ import annotations
 
 import argparse
-import signal
 import time
 from collections.abc import Callable
 from typing import Any
 
 from dc_servo_friction.cli.common import CliError
+from dc_servo_friction.cli.ros_session import ros_session
 from dc_servo_friction.contract import TOPIC_BY_NAME, TOPICS, UnknownMessageTypeError, message_class
 
 
@@ -48,19 +48,10 @@ def _stamper(box: list[float]) -> Callable[[Any], None]:
 
 def live_topics(duration_s: float) -> list[tuple[str, str, int, float]]:
     """``(name, type, publishers, rate_hz)`` of every live topic, rates measured over ``duration_s``."""
-    import rclpy
-    from rclpy.executors import SingleThreadedExecutor
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-    from rclpy.signals import SignalHandlerOptions
-    from rclpy.utilities import try_shutdown
 
-    stop: list[int] = []
-    rclpy.init(args=["dc-servo-topics"], signal_handler_options=SignalHandlerOptions.NO)
-    previous = {s: signal.signal(s, lambda signum, _f: stop.append(signum)) for s in (signal.SIGINT, signal.SIGTERM)}
-    try:
-        node = rclpy.create_node("dc_servo_topics")
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
+    with ros_session("dc_servo_topics") as ros:
+        node, executor, stop = ros.node, ros.executor, ros.stop
         # Discovery: spin until the topic list stops growing (at most half the measurement window).
         end = time.monotonic() + max(0.3, duration_s / 2)
         names: list[tuple[str, list[str]]] = []
@@ -93,12 +84,7 @@ def live_topics(duration_s: float) -> list[tuple[str, str, int, float]]:
             t = counts[name]
             rate = (len(t) - 1) / (t[-1] - t[0]) if len(t) > 2 and t[-1] > t[0] else 0.0
             out.append((name, types[0], node.count_publishers(name), rate))
-        node.destroy_node()
         return out
-    finally:
-        try_shutdown()
-        for s, handler in previous.items():
-            signal.signal(s, handler)
 
 
 def run(args: argparse.Namespace) -> int:
