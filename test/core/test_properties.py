@@ -131,13 +131,17 @@ def test_closed_loop_stays_finite_for_random_plants_and_references(  # noqa: PLR
 
 # --- the bristle map (eq. 1) ----------------------------------------------------------------------------------
 
+#: A plant's friction, a start deflection (fraction of Fs/sigma0) and up to 200 steps (velocity, step length).
+BRISTLE_RUNS = {
+    "f": frictions(),
+    "z0_fraction": st.floats(-1.0, 1.0),
+    "steps": st.lists(st.tuples(velocities, log_uniform(1.0e-7, 1.0e-1)), min_size=1, max_size=200),
+}
+
+
 
 @FAST
-@given(
-    f=frictions(),
-    z0_fraction=st.floats(-1.0, 1.0),
-    steps=st.lists(st.tuples(velocities, log_uniform(1.0e-7, 1.0e-1)), min_size=1, max_size=200),
-)
+@given(**BRISTLE_RUNS)
 def test_bristle_deflection_stays_within_fs_over_sigma0(
     f: FrictionParams, z0_fraction: float, steps: list[tuple[float, float]]
 ) -> None:
@@ -157,11 +161,7 @@ def test_bristle_deflection_stays_within_fs_over_sigma0(
 
 
 @FAST
-@given(
-    f=frictions(),
-    z0_fraction=st.floats(-1.0, 1.0),
-    steps=st.lists(st.tuples(velocities, log_uniform(1.0e-7, 1.0e-1)), min_size=1, max_size=200),
-)
+@given(**BRISTLE_RUNS)
 def test_bristle_map_is_passive_with_storage_sigma0_z_squared_over_2(
     f: FrictionParams, z0_fraction: float, steps: list[tuple[float, float]]
 ) -> None:

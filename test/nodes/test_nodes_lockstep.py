@@ -12,6 +12,7 @@ pytest.importorskip("rclpy")
 from nodes_support import Cluster, no_traceback
 from sensor_msgs.msg import JointState
 
+from dc_servo_friction.contract import JOINT_TOPICS
 from dc_servo_friction.core.engine import simulate
 from dc_servo_friction.core.params import Config
 from dc_servo_friction.rosenv import private_domain_id as fresh_domain
@@ -42,16 +43,7 @@ def test_lockstep_run_equals_offline_engine(tmp_path: Path, mode: str) -> None:
     # The probe records 7 topics of a loop that runs as fast as it can: under SCHED_FIFO (if
     # permitted) its spin keeps up with the loop.
     probe = Probe(domain, rt_priority=5)
-    topics = (
-        "drive/state",
-        "drive/command",
-        "reference",
-        "model/state",
-        "model/command",
-        "drive/friction",
-        "controller/compensation",
-    )
-    rec = {t: probe.record(t, JointState) for t in topics}
+    rec = {t: probe.record(t, JointState) for t in JOINT_TOPICS}
     try:
         ref = cluster.start("reference", params)
         cluster.start("model", params)
@@ -63,7 +55,7 @@ def test_lockstep_run_equals_offline_engine(tmp_path: Path, mode: str) -> None:
         probe.wait_for(lambda: ref.proc.poll() is not None, 60.0, "the reference node to finish ('reference done')")
         assert ref.proc.returncode == 0, ref.stderr
         assert "reference done" in ref.stderr
-        probe.wait_for(lambda: all(len(rec[t]) >= n for t in topics), 20.0, f"{n} samples on every topic")
+        probe.wait_for(lambda: all(len(rec[t]) >= n for t in JOINT_TOPICS), 20.0, f"{n} samples on every topic")
         codes = cluster.stop_all()
     finally:
         probe.close()

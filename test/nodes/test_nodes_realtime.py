@@ -39,6 +39,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from nodes_support import Cluster, no_traceback
 from sensor_msgs.msg import JointState
 
+from dc_servo_friction.contract import JOINT_TOPICS
 from dc_servo_friction.core.controller import FALLBACK_TAU_S
 from dc_servo_friction.rosenv import private_domain_id as fresh_domain
 from dc_servo_friction.system import Probe, stamps_ns
@@ -52,15 +53,8 @@ DT_NS = round(1e9 / RATE_HZ)
 #: Samples of one run.
 N = round(DURATION_S * RATE_HZ) + 1
 TIMEOUT_S = 0.05
-TOPICS = (
-    "drive/state",
-    "drive/command",
-    "reference",
-    "model/state",
-    "model/command",
-    "drive/friction",
-    "controller/compensation",
-)
+#: Every JointState topic of the loop.
+TOPICS = JOINT_TOPICS
 PARAMS: dict[str, Any] = {
     "timing.mode": "realtime",
     "timing.wait_subscribers": 1,
