@@ -34,7 +34,7 @@ import yaml
 from dc_servo_friction.cli.common import add_set_option, set_overrides
 from dc_servo_friction.contract import timing_report_in
 from dc_servo_friction.rosenv import pick_domain_id, ros_env
-from dc_servo_friction.system.plan import STOP_ORDER, add_rt_priority, node_command, params_document
+from dc_servo_friction.system.plan import NODES, STOP_ORDER, add_rt_priority, node_command, params_document
 from dc_servo_friction.system.stop import stop_in_order
 
 CLK_TCK = os.sysconf("SC_CLK_TCK")
@@ -67,7 +67,7 @@ def run_system(  # noqa: PLR0917 - the benchmark's few knobs
     overrides: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     """Run the five (or four) nodes for one reference of ``duration_s``; return the measurements."""
-    names = (["recorder"] if recorder else []) + ["model", "controller", "reference", "drive"]
+    names = [n for n in NODES if recorder or n != "recorder"]
     values = {
         **(overrides or {}),
         "timing.mode": mode,

@@ -14,8 +14,11 @@ import pytest
 
 pytest.importorskip("rclpy")
 
+from nodes_support import NODE_EXES
+
 from dc_servo_friction.bag.align import read_bag
 from dc_servo_friction.contract import DRIVE_STARTED
+from dc_servo_friction.core.names import NODE_NAMES
 from dc_servo_friction.rosenv import private_domain_id as fresh_domain
 from dc_servo_friction.rosenv import ros_env
 
@@ -31,7 +34,7 @@ def test_run_lockstep_end_to_end(tmp_path: Path) -> None:
     res = _dc_servo("--duration", "0.3", "--out", str(out), "--quiet")
     assert res.returncode == 0, res.stderr[-3000:]
     assert "reference done" in res.stderr
-    for node in ("drive", "controller", "model", "reference"):
+    for node in NODE_EXES:
         log = (out / "logs" / f"{node}.log").read_text()
         assert "Traceback" not in log
     assert (out / "params.yaml").is_file()
@@ -121,7 +124,7 @@ def test_ctrl_c_reaches_the_supervisor_only_and_every_node_exits_0(tmp_path: Pat
     assert proc.returncode == 130, err[-3000:]
     assert "interrupted; nodes stopped; exit codes" in err
     codes = ast.literal_eval(err.split("exit codes ", 1)[1].splitlines()[0])
-    assert codes == dict.fromkeys(("recorder", "model", "controller", "reference", "drive"), 0), err[-3000:]
+    assert codes == dict.fromkeys(NODE_NAMES, 0), err[-3000:]
     for node in codes:
         log = (out / "logs" / f"{node}.log").read_text(errors="replace")
         assert "Traceback" not in log, log[-2000:]
