@@ -3,7 +3,7 @@
 #   ros2 run dc_servo_friction drive --ros-args --params-file config/dc_servo.yaml
 #   dc-servo simulate --config config/dc_servo.yaml     (dc-servo run --config ... as well)
 #
-# "/**" holds every key of the one schema (dc_servo_friction/core/schema.py; `dc-servo params`
+# "/**" holds every key of the one schema (dc_servo_friction/core/schema/; `dc-servo params`
 # lists units, ranges and descriptions); each node declares only the keys it uses (NODE_KEYS there)
 # and ignores the others. There are no per-node sections on purpose: ROS lets a node's own section
 # beat a command-line `-p key:=value`, so with this layout every `-p` wins over this file.
