@@ -147,7 +147,9 @@ def test_lockstep_across_two_hosts_equals_the_offline_engine(two_hosts: TwoHosts
 
 
 def test_realtime_across_two_hosts_closes_the_loop(two_hosts: TwoHosts, tmp_path: Path) -> None:
-    params = {**_params("realtime"), "reference.duration": 1.0}
+    # inverse_model follows the paper reference (offline max error 0.18 of the amplitude over 1 s), where
+    # model_following stays stuck (0.98 of it), so only with it a loop that is not closed fails this test.
+    params = {**_params("realtime"), "reference.duration": 1.0, "compensation.mode": "inverse_model"}
     cluster = SplitCluster(fresh_domain(), tmp_path, hosts=two_hosts)
     codes = _run(cluster, params, tmp_path / "bag", 120.0, rt_priority=20)
     assert all(rc == 0 for rc in codes.values()), codes
