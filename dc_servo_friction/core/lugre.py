@@ -22,6 +22,9 @@ from dc_servo_friction.core.params import FrictionParams
 _expm1 = math.expm1
 _exp = math.exp
 
+#: Below this a h, :func:`bristle_step` evaluates the mean deflection by its series (see there).
+SERIES_BELOW = 1.0e-2
+
 
 def stribeck_coefficients(p: FrictionParams) -> tuple[float, float, float]:
     """Return (Fc [N*m], Fs - Fc [N*m], 1 / vs [s/rad]): eq. 3's constants for :func:`stribeck_g`."""
@@ -52,21 +55,31 @@ def bristle_step(z0: float, v: float, h: float, sigma0: float, g: float) -> tupl
     """Advance eq. 1 exactly over h [s] with velocity v [rad/s] and g = g(v) [N*m] held.
 
     With a = sigma0 |v| / g, eq. 1 reads dz/dt = v - a z, whose solution relaxes to
-    z_ss = sgn(v) g / sigma0 with rate a. ``expm1`` keeps the small-a (sticking) limit exact:
-    z -> z0 + v h.
+    z_ss = sgn(v) g / sigma0 with rate a. With x = a h:
+
+        z_end  = z0 + (z_ss - z0) (1 - exp(-x))
+        z_mean = z0 + (z_ss - z0) phi(x),   phi(x) = 1 - (1 - exp(-x)) / x = x/2 - x^2/6 + x^3/24 - x^4/120 + ...
+
+    ``expm1`` keeps 1 - exp(-x) exact for small x. phi(x) in closed form cancels about
+    log10(1/x) digits (a relative error of about 2e-16 / x), so below :data:`SERIES_BELOW` it
+    takes the series to x^5, whose truncation error is x^5 / 2520 relative: at most about 4e-14
+    either way. Both weights lie in
+    [0, 1], so z_end and z_mean are convex combinations of z0 and z_ss for every x >= 0 (the
+    sticking limit x -> 0 gives z -> z0 + v h).
 
     Returns:
         (z at the end [rad], mean z over the step [rad], mean dz/dt = (z_end - z0) / h [rad/s]).
         A plain tuple: this runs ten times per control period.
     """
-    a_h = sigma0 * abs(v) / g * h
-    if a_h < 1.0e-9:
-        # Pure presliding: dz/dt = v to first order in a_h.
-        return z0 + v * h, z0 + 0.5 * v * h, v
+    x = sigma0 * abs(v) / g * h
     z_ss = g / sigma0 if v > 0.0 else -g / sigma0
-    dz = (z_ss - z0) * -_expm1(-a_h)  # (z_ss - z0) (1 - exp(-a h))
-    # mean of z_ss + (z0 - z_ss) exp(-a t) over [0, h]
-    return z0 + dz, z_ss - dz / a_h, dz / h
+    gap = z_ss - z0
+    dz = gap * -_expm1(-x)  # (z_ss - z0) (1 - exp(-x))
+    if x < SERIES_BELOW:
+        phi = x * (0.5 - x * (1.0 / 6.0 - x * (1.0 / 24.0 - x * (1.0 / 120.0 - x * (1.0 / 720.0)))))
+    else:
+        phi = (x + _expm1(-x)) / x
+    return z0 + dz, z0 + gap * phi, dz / h
 
 
 @kernel

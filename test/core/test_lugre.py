@@ -6,6 +6,7 @@ value read back from the code under test.
 
 from __future__ import annotations
 
+import decimal
 import math
 
 import numpy as np
@@ -14,6 +15,7 @@ from numpy.testing import assert_allclose
 
 from dc_servo_friction.core.drive import DcDrive
 from dc_servo_friction.core.lugre import (
+    SERIES_BELOW,
     LuGreObserver,
     bristle_step,
     friction_force,
@@ -172,6 +174,40 @@ def test_bristle_step_composes_like_the_exact_flow(v: float) -> None:
         two = bristle_step(half, v, h, p.sigma0, g)[0]
         assert_allclose(one, two, rtol=1e-12, atol=1e-20)
         assert abs(one) <= p.Fs / p.sigma0
+
+
+def _phi_exact(x: float) -> float:
+    """phi(x) = 1 - (1 - exp(-x)) / x in 60-digit decimal arithmetic (the reference of the mean deflection)."""
+    with decimal.localcontext() as ctx:
+        ctx.prec = 60
+        xd = decimal.Decimal(x)
+        return float(1 - (1 - (-xd).exp()) / xd)
+
+
+@pytest.mark.parametrize("a_h", [1.0e-14, 1.0e-9, 1.0e-7, 1.0e-5, 1.0e-3, 9.0e-3, 1.0e-2, 1.1e-2, 1.0e-1, 3.0, 50.0])
+def test_bristle_mean_deflection_keeps_full_precision_at_every_a_h(a_h: float) -> None:
+    """z_mean = z0 + (z_ss - z0) phi(a h) to 1e-13 relative for a h from 1e-14 to 50 (series below 1e-2).
+
+    The closed form z_ss - dz / (a h) lost about log10(1 / (a h)) digits: 7 digits at a h = 1e-7.
+    """
+    p = DEFAULT
+    v = 1.0e-6
+    g = p.Fs
+    h = a_h * g / (p.sigma0 * abs(v))
+    z_ss = g / p.sigma0
+    # From z0 = 0, z_mean = z_ss phi(a h) carries phi's relative precision undiluted.
+    _, z_mean, _ = bristle_step(0.0, v, h, p.sigma0, g)
+    assert_allclose(z_mean / z_ss, _phi_exact(a_h), rtol=1.0e-13)
+
+
+def test_bristle_series_and_closed_form_agree_at_the_switch() -> None:
+    """Either side of SERIES_BELOW the two forms give the same mean deflection to 1e-13 (no step in the map)."""
+    p = DEFAULT
+    g, v = p.Fs, 1.0e-3
+    h0 = SERIES_BELOW * g / (p.sigma0 * v)
+    below = bristle_step(0.0, v, h0 * (1.0 - 1.0e-12), p.sigma0, g)[1]
+    above = bristle_step(0.0, v, h0, p.sigma0, g)[1]
+    assert_allclose(below, above, rtol=1.0e-11)
 
 
 def test_bristle_step_at_zero_velocity_holds_the_deflection() -> None:

@@ -12,7 +12,7 @@ import math
 from dataclasses import replace
 
 import numpy as np
-from hypothesis import HealthCheck, assume, event, given, settings
+from hypothesis import HealthCheck, assume, event, example, given, settings
 from hypothesis import strategies as st
 
 from dc_servo_friction.core.drive import DcDrive
@@ -148,8 +148,8 @@ def test_bristle_deflection_stays_within_fs_over_sigma0(
     """The bristle deflection never leaves |z| <= Fs/sigma0.
 
     |z| <= Fs/sigma0 is invariant: each exact step moves z toward z_ss = sgn(v) g(v)/sigma0, |z_ss| <= Fs/sigma0,
-    by the fraction 1 - exp(-a h) in [0, 1] (a convex combination). Only the presliding branch
-    (a h < 1e-9, z += v h) can overshoot, by less than 1e-9 g/sigma0 per step.
+    by the fraction 1 - exp(-a h) in [0, 1], and z_mean by phi(a h) in [0, 1] (convex combinations); the
+    tolerance only absorbs rounding.
     """
     bound = f.Fs / f.sigma0
     z = z0_fraction * bound
@@ -162,6 +162,12 @@ def test_bristle_deflection_stays_within_fs_over_sigma0(
 
 @FAST
 @given(**BRISTLE_RUNS)
+# Found by this property: a h = 1.8e-9, where the closed-form mean deflection lost 7 digits.
+@example(
+    f=FrictionParams(sigma0=100.0, sigma1=0.0, alpha2=0.0, Fc=10.0**-2.25, Fs=10.0**-2.25, vs=0.1),
+    z0_fraction=0.0,
+    steps=[(1.0e-6, 1.0e-7)],
+)
 def test_bristle_map_is_passive_with_storage_sigma0_z_squared_over_2(
     f: FrictionParams, z0_fraction: float, steps: list[tuple[float, float]]
 ) -> None:
