@@ -97,10 +97,10 @@ def performance_table() -> str | None:
     off = _load("bench-offline.json")
     if off:
         s = off["speed"]
-        ok = min(s["rtf_none"], s["rtf_inverse_model"]) >= 100.0
+        ok = min(s["rtf_none"], s["rtf_inverse_model"]) >= 1000.0
         lines.append(
             f"| offline engine, `paper`, real-time factor (none / default compensation) | "
-            f"{s['rtf_none']:.0f}× / {s['rtf_inverse_model']:.0f}× | ≥ 100× | {_verdict(ok)} |"
+            f"{s['rtf_none']:.0f}× / {s['rtf_inverse_model']:.0f}× | ≥ 1000× | {_verdict(ok)} |"
         )
         lines.append(f"| one drive period (10 LuGre sub-steps) | {s['drive_period_us']:.1f} µs | | |")
     ls = _runs("bench-ros-SCHED_FI-", "lockstep")

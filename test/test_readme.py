@@ -41,7 +41,7 @@ DURATION_S = os.environ.get("README_TEST_DURATION", "1")
 #: Seconds one block may take on a loaded 2-core machine.
 BLOCK_TIMEOUT_S = 900.0
 #: Subcommands that take ``--duration`` and get the short one.
-TIMED = ("simulate", "run")
+TIMED = ("simulate", "run", "sweep")
 
 
 @dataclass(frozen=True)
