@@ -11,9 +11,10 @@ from __future__ import annotations
 
 import importlib
 import json
-import math
 from dataclasses import dataclass
 from typing import Any
+
+from dc_servo_friction import strictjson
 
 #: The one joint every JointState of the contract names.
 JOINT_NAME = "motor"
@@ -52,20 +53,9 @@ TIMING_JSON = "TIMING_JSON "
 DRIVE_STARTED = "peers up: starting"
 
 
-def _finite(value: Any) -> Any:
-    """``value`` with every non-finite float (NaN, infinity) replaced by None, recursively."""
-    if isinstance(value, float):
-        return value if math.isfinite(value) else None
-    if isinstance(value, dict):
-        return {str(k): _finite(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_finite(v) for v in value]
-    return value
-
-
 def timing_report_line(report: dict[str, Any]) -> str:
     """The :data:`TIMING_JSON` line of a timing report: strict JSON, a non-finite number written as null."""
-    return TIMING_JSON + json.dumps(_finite(report), sort_keys=True, default=str, allow_nan=False)
+    return TIMING_JSON + strictjson.dumps(report, sort_keys=True, default=str)
 
 
 def _no_constant(name: str) -> Any:

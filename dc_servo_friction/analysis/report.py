@@ -128,7 +128,7 @@ class BagReport:
     ratio_max: float = math.nan
 
     def as_dict(self) -> dict[str, Any]:
-        """Plain dict for JSON (NaN kept as NaN; :func:`strict_json` makes it null)."""
+        """Plain dict for JSON (NaN kept as NaN; :func:`dc_servo_friction.strictjson.strict` makes it null)."""
         return {
             "bag": self.path,
             "label": self.label,
@@ -328,21 +328,6 @@ def analyze_bags(
     reports = [analyze_run(run) for run in runs]
     set_baseline(reports)
     return reports, runs
-
-
-def strict_json(value: Any) -> Any:
-    """A copy of plain JSON data with every non-finite float (NaN, +-inf) replaced by None.
-
-    Strict JSON has no NaN or Infinity (``json.dumps`` would write them, strict parsers reject them):
-    a value that is unknown or undefined is written as ``null``.
-    """
-    if isinstance(value, float):
-        return value if math.isfinite(value) else None
-    if isinstance(value, dict):
-        return {k: strict_json(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [strict_json(v) for v in value]
-    return value
 
 
 def _fmt(x: float, spec: str = ".3e") -> str:

@@ -12,7 +12,6 @@ contract topics, a truncated bag without ``--allow-truncated``) is one error lin
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 
@@ -56,7 +55,8 @@ def analyze_and_report(
     Raises:
         CliError: A bag cannot be read or an output cannot be written (exit 2).
     """
-    from dc_servo_friction.analysis.report import analyze_bags, format_report, strict_json
+    from dc_servo_friction import strictjson
+    from dc_servo_friction.analysis.report import analyze_bags, format_report
     from dc_servo_friction.bag.errors import BagError
 
     bars: dict[str, Progress] = {}
@@ -71,9 +71,9 @@ def analyze_and_report(
         raise CliError(str(exc)) from None
     print(format_report(reports))
     if json_file:
-        doc = strict_json({"bags": [r.as_dict() for r in reports]})
+        doc = {"bags": [r.as_dict() for r in reports]}
         try:
-            Path(json_file).write_text(json.dumps(doc, indent=2, allow_nan=False) + "\n", encoding="utf-8")
+            Path(json_file).write_text(strictjson.dumps(doc, indent=2) + "\n", encoding="utf-8")
         except OSError as exc:
             raise CliError(f"{json_file}: cannot write: {exc.strerror or exc}") from None
     if plot_dir:

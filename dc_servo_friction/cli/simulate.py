@@ -10,13 +10,13 @@ the post-fault metrics to each row.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
+from dc_servo_friction import strictjson
 from dc_servo_friction.analysis.metrics import ratio_vs_none
 from dc_servo_friction.cli.common import (
     CliError,
@@ -182,7 +182,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"bags written to {out_dir}/")
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.json).write_text(json.dumps(rows, indent=2) + "\n", encoding="utf-8")
+        Path(args.json).write_text(strictjson.dumps(rows, indent=2) + "\n", encoding="utf-8")
     if diverged:
         print("dc-servo simulate: a run produced non-finite errors (diverged)", file=sys.stderr)
         return 1

@@ -8,9 +8,9 @@ resumes: a rerun with the same ``--out`` skips the runs the table holds. The lib
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
+from dc_servo_friction import strictjson
 from dc_servo_friction.cli.common import CliError, add_config_options, config_values
 from dc_servo_friction.cli.simulate import compare_modes
 from dc_servo_friction.core.params import Config
@@ -70,7 +70,7 @@ def run(args: argparse.Namespace) -> int:
 
         summary["plots"] = [str(p) for p in plot_sweep(frame, spec, Path(args.plot))]
     summary_path = Path(args.json) if args.json else out.with_suffix(".summary.json")
-    summary_path.write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
+    summary_path.write_text(strictjson.dumps(summary, indent=2) + "\n", encoding="utf-8")
     print(
         f"{result.ran} runs done, {result.skipped} skipped ({result.total} in the sweep) on {result.backend}; "
         f"table {out}, summary {summary_path}"
