@@ -31,9 +31,11 @@ MANIFEST = ET.parse(HERE / "package.xml").getroot()
 PACKAGE = MANIFEST.findtext("name", "").strip()
 #: One executable per node; ``ros2 run dc_servo_friction <name>`` starts ``dc_servo_friction.nodes.<name>:main``.
 NODES = ("drive", "model", "controller", "reference", "recorder")
+#: The container: ``ros2 run dc_servo_friction servo --nodes drive,controller,...`` hosts several nodes in one process.
+CONTAINER = "servo"
 #: The user-facing CLI.
 CLI = "dc-servo"
-EXECUTABLES = (*NODES, CLI)
+EXECUTABLES = (*NODES, CONTAINER, CLI)
 LIB_DIR = f"lib/{PACKAGE}"
 
 
@@ -69,7 +71,7 @@ setup(
     license=MANIFEST.findtext("license", "").strip(),
     python_requires=">=3.11",
     entry_points={
-        "console_scripts": [f"{name} = {PACKAGE}.nodes.{name}:main" for name in NODES]
+        "console_scripts": [f"{name} = {PACKAGE}.nodes.{name}:main" for name in (*NODES, CONTAINER)]
         + [f"{CLI} = {PACKAGE}.cli.main:main"],
     },
     cmdclass={"bdist_wheel": BdistWheelWithLaunchers},

@@ -32,11 +32,13 @@ from pathlib import Path
 
 from dc_servo_friction.cli.analyze import analyze_and_report
 from dc_servo_friction.cli.common import EXIT_USAGE, CliError, add_config_options, config_values
-from dc_servo_friction.core.names import STORAGES, TIMING_MODES
+from dc_servo_friction.core.names import LAYOUTS, STORAGES, TIMING_MODES
 from dc_servo_friction.core.schema import ConfigError
 from dc_servo_friction.system.plan import NODES, STOP_GRACE_S
 from dc_servo_friction.system.servo import ServoSystem
 
+#: The default of ``--layout``: one process for the loop halves the round trip and its tail (README, "Performance").
+DEFAULT_LAYOUT = "composed"
 #: Exit code after Ctrl-C or SIGTERM (as a shell reports SIGINT).
 EXIT_INTERRUPTED = 130
 
@@ -49,6 +51,13 @@ def add_parser(parser: argparse.ArgumentParser) -> None:
         choices=TIMING_MODES,
         default="lockstep",
         help="timing.mode of the nodes (default lockstep: deterministic, equals dc-servo simulate)",
+    )
+    parser.add_argument(
+        "--layout",
+        choices=LAYOUTS,
+        default=DEFAULT_LAYOUT,
+        help=f"composed: drive, controller, model, reference in one process (the `servo` executable), the "
+        f"recorder in its own; processes: one process per node (default {DEFAULT_LAYOUT})",
     )
     parser.add_argument("--out", metavar="DIR", help="run directory: bag, params.yaml, logs/ (default out/run-<time>)")
     parser.add_argument("--storage", choices=STORAGES, default="mcap", help="bag storage (default mcap)")
@@ -110,6 +119,7 @@ def _system(args: argparse.Namespace) -> ServoSystem:
             rt_priority=args.rt_priority,
             node_args=_node_args(args.node_args),
             echo=args.verbose,
+            layout=args.layout,
         )
     except (FileExistsError, ConfigError, ValueError) as exc:
         raise CliError(str(exc), EXIT_USAGE) from None
@@ -118,7 +128,7 @@ def _system(args: argparse.Namespace) -> ServoSystem:
 def _watch(system: ServoSystem, timeout: float, show: bool) -> list[tuple[str, int]]:
     """Wait until the reference is done; show its progress; return the nodes that failed (or a timeout)."""
     tty = sys.stderr.isatty()
-    ref = system.processes["reference"]
+    ref = system.process_of("reference")
     start = time.monotonic()
     last_shown = 0.0
     try:
@@ -162,7 +172,7 @@ def run(args: argparse.Namespace) -> int:
     config = system.config
     timeout = args.timeout if args.timeout else system.default_timeout_s()
     print(
-        f"dc-servo run: {args.timing}, {config.compensation.mode} on {config.reference.name}, "
+        f"dc-servo run: {args.timing}, {args.layout}, {config.compensation.mode} on {config.reference.name}, "
         f"{system.sim_duration_s:g} s, ROS_DOMAIN_ID={system.domain_id}, out {system.out}/",
         file=sys.stderr,
     )

@@ -18,6 +18,10 @@ KP_SCHEDULES: tuple[str, ...] = ("paper", "table", "fixed")
 STABILITY_POLICIES: tuple[str, ...] = ("clamp", "refuse")
 #: Timing modes of the ROS nodes (``timing.mode``).
 TIMING_MODES: tuple[str, ...] = ("realtime", "lockstep")
+#: Process layouts of a run (``dc-servo run --layout``): the loop nodes in one process, or one process each.
+LAYOUTS: tuple[str, ...] = ("composed", "processes")
+#: The nodes one process can host together (the `servo` executable), in its start order.
+COMPOSABLE_NODES: tuple[str, ...] = ("model", "controller", "reference", "drive")
 #: What the drive does while ``drive/command`` has a second source (``timing.multiple_publishers``).
 MULTIPLE_PUBLISHER_POLICIES: tuple[str, ...] = ("safe_state", "first_wins")
 #: Backends of the offline engine (``dc_servo_friction.core.engine.simulate``).

@@ -16,6 +16,8 @@ at once, then ``controller/compensation`` (effort u_comp, position = tracking er
   lock-step the controller waits for the model sample (determinism) up to ``timing.model_timeout``,
   then falls back in the same way.
 * A drive restart (stamps back to the first samples) resets the controller: no stale filter state.
+* Real time: a ``drive/state`` sample more than one period old on arrival is not answered (its
+  answer could only be late and act as extra delay); counted ``stale_states`` (core.degrade).
 * Inputs with non-finite values, wrong arrays or joint name, or stamps from the past / far future
   are dropped and counted (core.timing.StampGate).
 * Before subscribing to ``drive/state`` the node waits until its command has a subscriber (the
@@ -34,6 +36,7 @@ from sensor_msgs.msg import JointState
 
 from dc_servo_friction.contract import JOINT_STATE_FIELDS
 from dc_servo_friction.core.controller import PositionController
+from dc_servo_friction.core.degrade import SampleAge
 from dc_servo_friction.core.engine import gain_for
 from dc_servo_friction.core.params import Config
 from dc_servo_friction.core.reference import reference_at, trajectory_of
@@ -44,6 +47,9 @@ from dc_servo_friction.nodes.process import StopFlag, run_node, spin_batch
 
 #: (omega_0 [rad/s], i_A0 [A]) of one model sample, or None.
 Model = tuple[float, float] | None
+#: Poll periods [ns] while waiting for the peers, and while answering the drive.
+_WAIT_POLL_NS = 50_000_000
+_RUN_POLL_NS = 10_000_000
 
 
 class ControllerNode(ServoNode):
@@ -65,6 +71,8 @@ class ControllerNode(ServoNode):
         self.fallback = False
         self.last_k = -1
         self._last_state_ns = time.monotonic_ns()
+        self._wake_ns = 0
+        self._wait_log_ns = 0
         self._build(self.config)
         self.get_logger().info(f"{self.ctrl.mode}: {self.decision.describe()}")
 
@@ -76,6 +84,9 @@ class ControllerNode(ServoNode):
         self.uses_model = self.ctrl.mode == "model_following"
         self.gate = StampGate(self.dt_s, self.timing.stamp_tolerance)
         self._model_timeout_ns = int(self.timing.model_timeout * NS_PER_S)
+        # Real time: a sample older than a period on arrival is not answered (core.degrade).
+        self.age = None if self.lockstep else SampleAge()
+        self._stale_ns = int(self.dt_s * NS_PER_S)
         if self.uses_model and self.sub_model is None:
             self.sub_model = self.create_subscription(JointState, "model/state", self._on_model, self.qos)
 
@@ -117,9 +128,14 @@ class ControllerNode(ServoNode):
             self.pending.clear()
             self.count("drive_restarts")
             self.get_logger().warning(f"drive restarted (stamp back to {stamp} ns): controller reset")
+            if self.age is not None:
+                self.age.reset()
         k = sample_of(stamp, self.dt_s)
         self.last_k = k
         self._last_state_ns = t_recv
+        if self.age is not None and self.age.age_ns(stamp, t_recv) > self._stale_ns:
+            self.count("stale_states")  # its answer could only be late (core.degrade)
+            return
         th, w, i = float(msg.position[0]), float(msg.velocity[0]), float(msg.effort[0])
         if self.uses_model and self.lockstep:
             self.pending.append((k, stamp, th, w, i, t_recv))
@@ -181,33 +197,42 @@ class ControllerNode(ServoNode):
         }
 
     # ---- loop -------------------------------------------------------------------------------
-    def loop(self, executor: Any, stop: StopFlag) -> int:
-        """Wait for the drive (and the model), then answer every drive sample until stopped."""
-        last_log = 0
-        period = self.timing.peer_log_period
-        while not stop:
+    def poll(self, now_ns: int) -> bool:
+        """Wait for the drive (and the model), then subscribe; then the lock-step model timeout and logs."""
+        if self.sub_state is None:
+            self._wake_ns = now_ns + _WAIT_POLL_NS
             what = []
             if self.pub_cmd.get_subscription_count() < 1:
                 what.append("the drive (a drive/command subscriber)")
             if self.uses_model and self.sub_model is not None and self.sub_model.get_publisher_count() < 1:
                 what.append("the model (a model/state publisher)")
             what += self.unmatched_publishers()
-            if not what:
-                break
-            last_log = self.wait_log(what, last_log)
-            executor.spin_once(timeout_sec=0.05)
-        if stop:
-            return 0
-        self.sub_state = self.create_subscription(JointState, "drive/state", self._on_state, self.qos)
+            if what:
+                self._wait_log_ns = self.wait_log(what, self._wait_log_ns)
+            else:
+                self.sub_state = self.create_subscription(JointState, "drive/state", self._on_state, self.qos)
+            return False
+        self._wake_ns = now_ns + _RUN_POLL_NS
+        if self.pending and now_ns - self.pending[0][5] > self._model_timeout_ns:
+            self._drain_pending(now_ns)
+        if now_ns - self._last_state_ns > self.timing.peer_log_period * NS_PER_S:
+            self._last_state_ns = now_ns
+            self.get_logger().info(f"waiting for drive/state (newest sample {self.last_k})")
+        self.maybe_publish_diagnostics(now_ns)
+        return False
+
+    def wake_ns(self) -> int:
+        """The next check of :meth:`poll`."""
+        return self._wake_ns
+
+    def loop(self, executor: Any, stop: StopFlag) -> int:
+        """Wait for the drive (and the model), then answer every drive sample until stopped."""
         while not stop:
-            spin_batch(executor, 0.01)  # the callbacks of 10 ms in one call; the checks below every 10 ms
-            now = time.monotonic_ns()
-            if self.pending and now - self.pending[0][5] > self._model_timeout_ns:
-                self._drain_pending(now)
-            if now - self._last_state_ns > period * NS_PER_S:
-                self._last_state_ns = now
-                self.get_logger().info(f"waiting for drive/state (newest sample {self.last_k})")
-            self.maybe_publish_diagnostics(now)
+            if self.sub_state is None:
+                executor.spin_once(timeout_sec=_WAIT_POLL_NS / NS_PER_S)
+            else:
+                spin_batch(executor, _RUN_POLL_NS / NS_PER_S)  # the callbacks of 10 ms in one call
+            self.poll(time.monotonic_ns())
         return 0
 
 

@@ -17,6 +17,9 @@ friction torque over that period, stamped t_k (the simulated truth, for analysis
   wall time) and counted. A command answering an older sample than k-1 is a deadline miss (held);
   one older than ``timing.command_timeout`` gives 0 V and the status "SAFE STATE" until fresh
   commands return.
+* Real time: the share of periods whose command answered the previous sample, over the last second,
+  sets the diagnostics level (core.degrade: OK, WARN, ERROR by thresholds); a change of level is
+  logged with the remedies.
 * Two publishers on ``drive/command`` (checked once per diagnostics period): reported as ERROR;
   ``timing.multiple_publishers = safe_state`` (default) applies 0 V while it lasts, ``first_wins``
   keeps the first command per sample (later ones for the same sample are dropped and counted).
@@ -35,6 +38,7 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
 from dc_servo_friction.contract import DRIVE_STARTED
+from dc_servo_friction.core.degrade import InTimeWindow, level_for, remedy_text
 from dc_servo_friction.core.drive import DcDrive
 from dc_servo_friction.core.params import Config
 from dc_servo_friction.core.timing import (
@@ -79,6 +83,8 @@ class DriveNode(ServoNode):
         self.publishers_on_command = 0
         self.last_verdict = Verdict.START
         self.applied_voltage = 0.0
+        self.in_time = InTimeWindow(max(1, round(cfg.control.rate_hz)))  # the last second (core.degrade)
+        self.in_time_level = 0
         self._tick: tuple[int, int, int] | None = None  # realtime: (t0, time of the last tick, its sample) [ns]
         for v in Verdict:
             self.counters[f"ticks_{v.value}"] = 0
@@ -137,6 +143,8 @@ class DriveNode(ServoNode):
         blocked = self.publishers_on_command > 1 and self.timing.multiple_publishers == "safe_state"
         u, verdict = self.latch.latch(k, blocked)
         self.counters[f"ticks_{verdict.value}"] += 1
+        if verdict is not Verdict.START:
+            self.in_time.add(verdict is Verdict.IN_TIME)
         if verdict in (Verdict.LATE, Verdict.SAFE):
             self.counters["deadline_misses"] += 1
         if verdict is Verdict.SAFE:
@@ -168,14 +176,32 @@ class DriveNode(ServoNode):
                     f"behaviour timing.multiple_publishers = {self.timing.multiple_publishers}"
                 )
             self.publishers_on_command = n
+            self._report_in_time()
             self.maybe_publish_diagnostics(now)
 
+    def _report_in_time(self) -> None:
+        """Real time: log when the in-time level of the last second changes (core.degrade), with the remedies."""
+        if self.lockstep:
+            return
+        frac = self.in_time.fraction
+        level = level_for(frac)
+        if level != self.in_time_level:
+            self.in_time_level = level
+            text = f"{frac:.1%} of the commands in time over the last second"
+            if level == 0:
+                self.get_logger().info(f"{text}: the loop keeps its deadlines again")
+            else:
+                log = self.get_logger().warning if level == 1 else self.get_logger().error
+                log(f"{text}: the loop misses its deadlines; remedies: {remedy_text()}")
+
     def status(self) -> tuple[int, str]:
-        """ERROR for two publishers, WARN in the safe state, OK otherwise."""
+        """ERROR for two publishers, WARN in the safe state, then the in-time level of the last second."""
         if self.publishers_on_command > 1:
             return 2, f"{self.publishers_on_command} publishers on drive/command"
         if self.safe:
-            return 1, "SAFE STATE: 0 V, no fresh command"
+            return max(1, self.in_time_level), "SAFE STATE: 0 V, no fresh command"
+        if self.in_time_level:
+            return self.in_time_level, f"{self.in_time.fraction:.1%} of the commands in time over the last second"
         return 0, "running"
 
     def extra_values(self) -> dict[str, str]:
@@ -187,6 +213,7 @@ class DriveNode(ServoNode):
             "applied_voltage_v": f"{self.applied_voltage:.6g}",
             "last_verdict": self.last_verdict.value,
             "command_publishers": str(self.publishers_on_command),
+            "in_time_fraction_1s": f"{self.in_time.fraction:.4f}",
             **self._drift(),
         }
 

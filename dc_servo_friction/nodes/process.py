@@ -23,7 +23,7 @@ import gc
 import os
 import signal
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import rclpy
@@ -34,6 +34,7 @@ from rclpy.utilities import try_shutdown
 
 from dc_servo_friction.core.schema import ConfigError
 from dc_servo_friction.nodes.base import ServoNode
+from dc_servo_friction.nodes.host import host_loop
 from dc_servo_friction.rosenv import SUPERVISOR_ENV
 
 #: Exit code of a node refused because of a bad parameter (as the CLI).
@@ -144,44 +145,59 @@ def apply_rt_priority(node: ServoNode) -> None:
 
 def run_node(name: str, factory: Callable[[], ServoNode], argv: list[str] | None = None) -> int:
     """Process entry point of a node: init, build, loop, report, shut down; return the exit code."""
+    return run_nodes(name, [factory], argv)
+
+
+def run_nodes(label: str, factories: Sequence[Callable[[], ServoNode]], argv: list[str] | None = None) -> int:
+    """Process entry point of one node or several (composition): init, build, loop, report, shut down.
+
+    Several nodes share one executor (``events``) and one loop: the drive's if it is one of them,
+    which spins the executor so the others' callbacks run inside its periods, and polls the others
+    (:class:`~dc_servo_friction.nodes.host.SharedSpin`). ``label`` names the process in errors.
+    Returns the exit code.
+    """
     args = sys.argv if argv is None else argv
     stop = StopFlag()
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     signal.signal(signal.SIGINT, stop.set)
     signal.signal(signal.SIGTERM, stop.set)
     follow_supervisor()
-    node: ServoNode | None = None
+    nodes: list[ServoNode] = []
     executor: Any = None
     code = 0
     try:
-        node = factory()
-        stop_timeout = node.timing.stop_timeout
-        if node.WATCHDOG_FROM_STOP:
+        for factory in factories:
+            nodes.append(factory())
+        stop_timeout = max(n.timing.stop_timeout for n in nodes)
+        from_stop = all(n.WATCHDOG_FROM_STOP for n in nodes)
+        if from_stop:
             stop.watchdog_s = stop_timeout
-        executor = make_executor(node.EXECUTOR)
-        executor.add_node(node)
-        apply_rt_priority(node)
+        executor = make_executor(nodes[0].EXECUTOR if len(nodes) == 1 else "events")
+        for node in nodes:
+            executor.add_node(node)
+        apply_rt_priority(max(nodes, key=lambda n: n.timing.rt_priority))
         # Move everything allocated so far (rclpy, numpy, scipy) out of the collector's reach, so a
         # full collection during the loop does not walk it (a pause of many milliseconds otherwise).
         gc.collect()
         gc.freeze()
-        code = node.loop(executor, stop)
-        if not node.WATCHDOG_FROM_STOP:
+        code = host_loop(nodes, executor, stop)
+        if not from_stop:
             arm_stop_watchdog(stop_timeout)
     except ConfigError as exc:
-        print(f"{name}: error: {exc}", file=sys.stderr, flush=True)
+        print(f"{label}: error: {exc}", file=sys.stderr, flush=True)
         code = EXIT_CONFIG
     except (KeyboardInterrupt, ExternalShutdownException):
         code = 0
     finally:
-        if node is not None:
+        for node in nodes:
             try:
                 node.print_report()
             except Exception as exc:
-                print(f"{name}: cannot print the timing report: {exc}", file=sys.stderr)
-            # The executor lets go of the node's entities before they are destroyed.
-            if executor is not None:
-                executor.shutdown(timeout_sec=1.0)
+                print(f"{node.get_name()}: cannot print the timing report: {exc}", file=sys.stderr)
+        # The executor lets go of the nodes' entities before they are destroyed.
+        if executor is not None:
+            executor.shutdown(timeout_sec=1.0)
+        for node in nodes:
             node.destroy_node()
         try_shutdown()
         # A repeated SIGINT/SIGTERM during interpreter teardown must not turn exit 0 into -2:

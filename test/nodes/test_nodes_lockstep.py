@@ -1,4 +1,4 @@
-"""A lock-step ROS run (four node processes) equals the offline engine sample for sample."""
+"""A lock-step ROS run equals the offline engine sample for sample: four node processes, or one composed process."""
 
 from __future__ import annotations
 
@@ -13,9 +13,11 @@ from nodes_support import Cluster, no_traceback
 from sensor_msgs.msg import JointState
 
 from dc_servo_friction.core.engine import simulate
+from dc_servo_friction.core.names import COMPOSABLE_NODES
 from dc_servo_friction.core.params import Config
 from dc_servo_friction.rosenv import private_domain_id as fresh_domain
 from dc_servo_friction.system import Probe, stamps_ns
+from dc_servo_friction.system.process import NodeProcess
 
 DURATION_S = 0.5
 
@@ -29,14 +31,29 @@ def _by_stamp(msgs: list[JointState], field: str, n: int, dt_ns: int) -> np.ndar
     return out
 
 
-@pytest.mark.parametrize("mode", ["inverse_model", "model_following"])
-def test_lockstep_run_equals_offline_engine(tmp_path: Path, mode: str) -> None:
+def _start(cluster: Cluster, layout: str, params: dict[str, object]) -> tuple[NodeProcess, NodeProcess]:
+    """Start the four loop nodes in ``layout``; return (the reference's process, the drive's)."""
+    if layout == "composed":
+        servo = cluster.start("servo", params, extra=["--", "--nodes", ",".join(COMPOSABLE_NODES)])
+        return servo, servo
+    ref = cluster.start("reference", params)
+    cluster.start("model", params)
+    cluster.start("controller", params)
+    return ref, cluster.start("drive", params)
+
+
+@pytest.mark.parametrize(
+    ("mode", "layout"),
+    [("inverse_model", "processes"), ("model_following", "processes"), ("model_following", "composed")],
+)
+def test_lockstep_run_equals_offline_engine(tmp_path: Path, mode: str, layout: str) -> None:
     domain = fresh_domain()
     params = {
         "timing.mode": "lockstep",
         "timing.wait_subscribers": 1,
         "reference.duration": DURATION_S,
         "compensation.mode": mode,
+        "timing.drive_state_subscribers": 4,
     }
     cluster = Cluster(domain, tmp_path)
     # The probe records 7 topics of a loop that runs as fast as it can: under SCHED_FIFO (if
@@ -53,10 +70,7 @@ def test_lockstep_run_equals_offline_engine(tmp_path: Path, mode: str) -> None:
     )
     rec = {t: probe.record(t, JointState) for t in topics}
     try:
-        ref = cluster.start("reference", params)
-        cluster.start("model", params)
-        cluster.start("controller", params)
-        drive = cluster.start("drive", {**params, "timing.drive_state_subscribers": 4})
+        ref, drive = _start(cluster, layout, params)
         config = Config.from_values(params)
         expected = simulate(config)
         n = len(expected.signals["t"])
@@ -89,5 +103,5 @@ def test_lockstep_run_equals_offline_engine(tmp_path: Path, mode: str) -> None:
     for t in ("drive/state", "drive/command", "reference"):
         ks = [round(s / dt_ns) for s in stamps_ns(rec[t])]
         assert ks[:n] == list(range(n)), t
-    rep = drive.timing_report()
+    rep = drive.timing_report("drive")
     assert rep["counters"]["deadline_misses"] == 0

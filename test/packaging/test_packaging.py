@@ -34,7 +34,9 @@ PACKAGE = "dc_servo_friction"
 #: The executables issue 2 asks for: one per node, and the user-facing CLI.
 NODES = ("drive", "model", "controller", "reference", "recorder")
 CLI = "dc-servo"
-EXECUTABLES = (*NODES, CLI)
+#: The container executable (several nodes in one process).
+CONTAINER = "servo"
+EXECUTABLES = (*NODES, CONTAINER, CLI)
 #: exec_depends package.xml must declare (issue 2).
 EXEC_DEPENDS = {"rclpy", "std_msgs", "sensor_msgs", "diagnostic_msgs", "rosgraph_msgs"}
 EXEC_DEPENDS |= {"python3-numpy", "python3-scipy"}
