@@ -1,18 +1,16 @@
-"""How a real-time loop that misses deadlines degrades: in-time fraction, its levels and remedies, stale samples.
+"""How a real-time loop that misses deadlines degrades: the in-time fraction, its levels and the remedies.
 
 The loop has one period of computation delay by design (core.engine): the command applied over
 [t_k, t_k+1] answers sample k-1. A period whose command answers an older sample ("late") adds delay
 the controller was not designed for; a held stale command acts as that delay, and enough of it
-makes the position swing to many times the reference amplitude. Three rules bound that:
+makes the position swing to many times the reference amplitude. The rules:
 
 * The drive measures the **in-time fraction** (share of periods whose applied command answered the
   previous sample) over the last second (:class:`InTimeWindow`) and raises its diagnostics level by
   :func:`level_for` (OK from :data:`IN_TIME_OK`, WARN from :data:`IN_TIME_WARN`, else ERROR); its
   message names the remedies (:data:`REMEDIES`).
-* The controller does not answer a drive sample that is already more than one period old when it
-  arrives (:class:`SampleAge`): its answer could only arrive after its deadline and act as extra
-  delay. Dropping it (counted ``stale_states``) also empties a backlog of queued samples at once, so
-  the next fresh sample is answered in time.
+* The controller answers every sample it gets; the drive holds a late command (it answers an
+  older sample than k-1) and counts the period as a deadline miss.
 * Without a fresh command for ``timing.command_timeout`` the drive applies 0 V (safe state): with
   no answer in time, no control law can keep the loop stable, so it stops driving and says so.
 """
@@ -73,28 +71,3 @@ class InTimeWindow:
     def fraction(self) -> float:
         """In-time periods / periods in the window (1.0 while empty)."""
         return self._in_time / self._filled if self._filled else 1.0
-
-
-class SampleAge:
-    """Age of a real-time drive sample on arrival [ns], without a clock shared with the drive.
-
-    The drive publishes sample k (stamp k dt) at t0 + k dt of the monotonic clock, which every
-    process of one machine shares. Receive time minus stamp is then t0 plus the delivery delay;
-    its smallest value so far estimates t0 plus the fastest delivery, so the age is the delay of
-    this sample beyond the fastest one. :meth:`reset` after a drive restart (a new t0).
-    """
-
-    def __init__(self) -> None:
-        """No sample seen yet."""
-        self.offset_ns: int | None = None
-
-    def age_ns(self, stamp_ns: int, recv_ns: int) -> int:
-        """The age of a sample stamped ``stamp_ns`` received at monotonic ``recv_ns`` (0 for the fastest)."""
-        off = recv_ns - stamp_ns
-        if self.offset_ns is None or off < self.offset_ns:
-            self.offset_ns = off
-        return off - self.offset_ns
-
-    def reset(self) -> None:
-        """Forget the offset (the drive restarted)."""
-        self.offset_ns = None

@@ -70,6 +70,7 @@ class ServoNode(Node):
         self._diag_last_cpu_ns = time.process_time_ns()
         self._log_last_ns = 0
         self.started_ns = time.monotonic_ns()
+        self.started_cpu_ns = time.process_time_ns()
 
     # ---- parameters -------------------------------------------------------------------------
     def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
@@ -226,6 +227,9 @@ class ServoNode(Node):
         """Timing statistics over the whole run (printed at shutdown)."""
         wall = (time.monotonic_ns() - self.started_ns) / NS_PER_S
         out: dict[str, Any] = {"node": self.get_name(), "samples": self.samples, "wall_s": round(wall, 3)}
+        cpu_us = (time.process_time_ns() - self.started_cpu_ns) / 1e3
+        # CPU of the whole process since started_ns (shared by the nodes of one process).
+        out["cpu_us_per_sample"] = round(cpu_us / self.samples, 1) if self.samples else None
         for name, s in self.stats.items():
             out[name + "_s"] = {k: (v if k == "n" else float(f"{v:.3e}")) for k, v in s.run().items()}
         out["rejected"] = dict(self.rejected)

@@ -16,8 +16,6 @@ at once, then ``controller/compensation`` (effort u_comp, position = tracking er
   lock-step the controller waits for the model sample (determinism) up to ``timing.model_timeout``,
   then falls back in the same way.
 * A drive restart (stamps back to the first samples) resets the controller: no stale filter state.
-* Real time: a ``drive/state`` sample more than one period old on arrival is not answered (its
-  answer could only be late and act as extra delay); counted ``stale_states`` (core.degrade).
 * Inputs with non-finite values, wrong arrays or joint name, or stamps from the past / far future
   are dropped and counted (core.timing.StampGate).
 * Before subscribing to ``drive/state`` the node waits until its command has a subscriber (the
@@ -36,7 +34,6 @@ from sensor_msgs.msg import JointState
 
 from dc_servo_friction.contract import JOINT_STATE_FIELDS
 from dc_servo_friction.core.controller import PositionController
-from dc_servo_friction.core.degrade import SampleAge
 from dc_servo_friction.core.engine import gain_for
 from dc_servo_friction.core.params import Config
 from dc_servo_friction.core.reference import reference_at, trajectory_of
@@ -84,9 +81,6 @@ class ControllerNode(ServoNode):
         self.uses_model = self.ctrl.mode == "model_following"
         self.gate = StampGate(self.dt_s, self.timing.stamp_tolerance)
         self._model_timeout_ns = int(self.timing.model_timeout * NS_PER_S)
-        # Real time: a sample older than a period on arrival is not answered (core.degrade).
-        self.age = None if self.lockstep else SampleAge()
-        self._stale_ns = int(self.dt_s * NS_PER_S)
         if self.uses_model and self.sub_model is None:
             self.sub_model = self.create_subscription(JointState, "model/state", self._on_model, self.qos)
 
@@ -128,14 +122,9 @@ class ControllerNode(ServoNode):
             self.pending.clear()
             self.count("drive_restarts")
             self.get_logger().warning(f"drive restarted (stamp back to {stamp} ns): controller reset")
-            if self.age is not None:
-                self.age.reset()
         k = sample_of(stamp, self.dt_s)
         self.last_k = k
         self._last_state_ns = t_recv
-        if self.age is not None and self.age.age_ns(stamp, t_recv) > self._stale_ns:
-            self.count("stale_states")  # its answer could only be late (core.degrade)
-            return
         th, w, i = float(msg.position[0]), float(msg.velocity[0]), float(msg.effort[0])
         if self.uses_model and self.lockstep:
             self.pending.append((k, stamp, th, w, i, t_recv))

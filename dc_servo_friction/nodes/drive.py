@@ -250,7 +250,7 @@ class DriveNode(ServoNode):
     def loop(self, executor: Any, stop: StopFlag) -> int:
         """Wait for the peers, then run the selected timing mode until stopped."""
         self._wait_for_peers(executor, stop)
-        self.started_ns = time.monotonic_ns()
+        self.started_ns, self.started_cpu_ns = time.monotonic_ns(), time.process_time_ns()
         if self.lockstep:
             self._run_lockstep(executor, stop)
         else:

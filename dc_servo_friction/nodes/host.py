@@ -9,9 +9,9 @@ drive/command), and after each spin the others' :meth:`~dc_servo_friction.nodes.
 runs once its :meth:`~dc_servo_friction.nodes.base.ServoNode.wake_ns` is due. A spin never sleeps past
 the earliest ``wake_ns``, so a follower's deferred publish leaves on time.
 
-The one executor is the EventsExecutor. Its event queue has no bound, but here the producer of the
-loop's messages, the drive, runs in the same thread as every consumer: while callbacks are behind,
-the drive does not publish (it skips whole periods, counted), so the queue cannot grow without bound.
+The one executor is the EventsExecutor. Its event queue has no bound: a process that gets less CPU
+than its callbacks need (an overloaded machine) queues samples and answers them ever later; the
+drive's diagnostics then report the in-time fraction with the remedies (core.degrade).
 
 When a hosted node says it is done (the reference after its last sample, ``timing.exit_when_done``),
 the drive keeps running for :data:`DONE_SAMPLES` more samples, so the answers to the last reference

@@ -1,10 +1,10 @@
-"""The degradation rules of a real-time loop: in-time window, its levels, the age of a sample."""
+"""The degradation rules of a real-time loop: in-time window and its levels."""
 
 from __future__ import annotations
 
 import pytest
 
-from dc_servo_friction.core.degrade import IN_TIME_OK, IN_TIME_WARN, InTimeWindow, SampleAge, level_for
+from dc_servo_friction.core.degrade import IN_TIME_OK, IN_TIME_WARN, InTimeWindow, level_for
 
 
 @pytest.mark.parametrize(
@@ -28,15 +28,3 @@ def test_in_time_window_counts_only_the_last_n_periods() -> None:
     assert w.fraction == 0.75
     with pytest.raises(ValueError, match="n = 0"):
         InTimeWindow(0)
-
-
-def test_sample_age_is_the_delay_beyond_the_fastest_delivery() -> None:
-    age = SampleAge()
-    t0 = 5_000_000_000
-    dt = 1_000_000
-    assert age.age_ns(0, t0 + 300_000) == 0  # the first sample is the fastest so far
-    assert age.age_ns(dt, t0 + dt + 500_000) == 200_000
-    assert age.age_ns(2 * dt, t0 + 2 * dt + 100_000) == 0  # a faster one lowers the offset
-    assert age.age_ns(3 * dt, t0 + 3 * dt + 2_600_000) == 2_500_000  # a backlog of 2.5 periods
-    age.reset()
-    assert age.age_ns(0, 99) == 0
