@@ -20,10 +20,13 @@ import numpy as np
 import rclpy
 from rclpy.experimental.events_executor import EventsExecutor
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.utilities import ok
 from sensor_msgs.msg import JointState
 
-QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+from dc_servo_friction.nodes.messages import data_qos
+
+#: The loop's own data QoS, so the baseline differs from the loop only in what the nodes compute.
+QOS = data_qos()
 
 
 def pong_node() -> Node:
@@ -40,7 +43,7 @@ def run_pong() -> int:
     ex = EventsExecutor()
     ex.add_node(pong_node())
     try:
-        while rclpy.ok():
+        while ok():
             ex.spin_once(timeout_sec=0.1)
     except KeyboardInterrupt:
         pass

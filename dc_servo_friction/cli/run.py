@@ -37,8 +37,10 @@ from dc_servo_friction.core.schema import ConfigError
 from dc_servo_friction.system.plan import NODES, STOP_GRACE_S
 from dc_servo_friction.system.servo import ServoSystem
 
-#: The default of ``--layout``: one process for the loop halves the round trip and its tail (README, "Performance").
-DEFAULT_LAYOUT = "composed"
+#: The default of ``--layout``. On a machine overloaded by other work, the composed process gets one
+#: share of the CPU where five processes get five, and fell further behind in the measurements (the
+#: bare ping-pong baselines of benchmarks/pingpong.py included): one process per node stays the default.
+DEFAULT_LAYOUT = "processes"
 #: Exit code after Ctrl-C or SIGTERM (as a shell reports SIGINT).
 EXIT_INTERRUPTED = 130
 

@@ -36,7 +36,7 @@ DONE_SAMPLES = 3
 #: Longest wait [ns] for those samples (a drive still waiting for its peers does not advance).
 DONE_WAIT_NS = 1_000_000_000
 #: Longest wait [s] per topic for the readers' acknowledgements when the process ends by itself.
-ACK_WAIT_S = 0.5
+ACK_WAIT_S = 0.2
 #: The signal number :class:`~dc_servo_friction.nodes.process.StopFlag` records for "a node is done".
 DONE = 0
 
@@ -88,7 +88,7 @@ class SharedSpin:
         if self._done_ns is not None and not self._stop:
             caught_up = _sample(self.host) >= self._done_sample + DONE_SAMPLES
             if self.host is None or caught_up or now - self._done_ns > DONE_WAIT_NS:
-                self._stop.set(DONE)
+                self._stop.signum = DONE  # the stop watchdog is armed after the acknowledgements
 
 
 def _sample(node: ServoNode | None) -> int:
@@ -109,7 +109,10 @@ def host_loop(nodes: Sequence[ServoNode], executor: Any, stop: StopFlag) -> int:
         while not stop:
             shared.spin_once(0.1)
     if stop.signum == DONE:
-        # The process ends by itself: what is in flight reaches the readers (the recorder) first.
+        # The process ends by itself: what is in flight reaches the readers (the recorder) first;
+        # then the teardown gets the whole timing.stop_timeout, as after a stop request.
         for n in nodes:
             n.wait_acked(ACK_WAIT_S)
+        stop.signum = None
+        stop.set(DONE)
     return code
