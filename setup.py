@@ -37,7 +37,9 @@ NAMES = runpy.run_path(str(HERE / PACKAGE / "core" / "names.py"))
 NODES: tuple[str, ...] = NAMES["NODE_NAMES"]
 #: The user-facing CLI.
 CLI: str = NAMES["CLI_NAME"]
-EXECUTABLES = (*NODES, CLI)
+#: The container: ``ros2 run dc_servo_friction servo --nodes drive,controller,...`` hosts several nodes in one process.
+CONTAINER: str = NAMES["CONTAINER_NAME"]
+EXECUTABLES = (*NODES, CONTAINER, CLI)
 LIB_DIR = f"lib/{PACKAGE}"
 
 
@@ -74,7 +76,7 @@ setup(
     license=MANIFEST.findtext("license", "").strip(),
     python_requires=">=3.11",
     entry_points={
-        "console_scripts": [f"{name} = {PACKAGE}.nodes.{name}:main" for name in NODES]
+        "console_scripts": [f"{name} = {PACKAGE}.nodes.{name}:main" for name in (*NODES, CONTAINER)]
         + [f"{CLI} = {PACKAGE}.cli.main:main"],
     },
     cmdclass={"bdist_wheel": BdistWheelWithLaunchers},
