@@ -155,17 +155,36 @@ def performance_table() -> str | None:
 TABLES: dict[str, Callable[[], str | None]] = {"results": results_table, "performance": performance_table}
 
 
+def _row_key(row: str) -> str:
+    """What a table row measures: its first cell up to a parenthesis (``(x3)``, rounds) or a comma."""
+    return re.split(r"[(,]", row.strip("| ").split("|")[0])[0].strip()
+
+
+def _merged(old: str, new: str) -> str:
+    """``new``'s rows, then the rows of ``old`` that ``new`` does not measure (their JSON is absent this time).
+
+    ``make bench`` writes every JSON file; a partial run (one benchmark) refreshes its own rows only.
+    """
+    head, rows = new.split("\n")[:2], new.split("\n")[2:]
+    measured = {_row_key(r) for r in rows}
+    kept = [r for r in old.split("\n")[2:] if r.startswith("|") and _row_key(r) not in measured]
+    return "\n".join([*head, *rows, *kept])
+
+
 def update(readme: Path, names: list[str]) -> list[str]:
-    """Rewrite the marked tables ``names`` of ``readme`` whose JSON files exist; return the names rewritten."""
+    """Rewrite the marked tables ``names`` of ``readme`` from the JSON files that exist; return the names rewritten.
+
+    A row whose JSON file is absent keeps its figures from the last run that had it.
+    """
     text = readme.read_text(encoding="utf-8")
     done = []
     for name in names:
         table = TABLES[name]()
-        pattern = re.compile(rf"(<!-- readme_table.py {name} -->\n).*?(\n<!-- /readme_table.py -->)", re.S)
+        pattern = re.compile(rf"(<!-- readme_table.py {name} -->\n)(.*?)(\n<!-- /readme_table.py -->)", re.S)
         found = pattern.search(text)
         if table is None or found is None:
             continue
-        text = text[: found.end(1)] + table + text[found.start(2) :]
+        text = text[: found.end(1)] + _merged(found.group(2), table) + text[found.start(3) :]
         done.append(name)
     readme.write_text(text, encoding="utf-8")
     return done
