@@ -78,7 +78,7 @@ def bristle_step(z0: float, v: float, h: float, sigma0: float, g: float) -> tupl
     if x < SERIES_BELOW:
         phi = x * (0.5 - x * (1.0 / 6.0 - x * (1.0 / 24.0 - x * (1.0 / 120.0 - x * (1.0 / 720.0)))))
     else:
-        phi = (x + _expm1(-x)) / x
+        phi = 1.0 + _expm1(-x) / x  # = (x + expm1(-x)) / x, and 1 (not inf/inf) when x overflows
     return z0 + dz, z0 + gap * phi, dz / h
 
 

@@ -324,3 +324,10 @@ def test_frictional_lag_vanishes_in_the_quasi_static_limit() -> None:
     a1, _, _ = lag_loop(DEFAULT, 1.0, 0.03, 0.02)
     a01, _, _ = lag_loop(DEFAULT, 0.1, 0.03, 0.02)
     assert_allclose(a1 / a01, 10.0, rtol=5e-3)
+
+
+def test_bristle_step_stays_finite_when_a_h_overflows() -> None:
+    # sigma0 |v| h / g overflows to inf: the mean deflection is z_ss (phi = 1), not inf / inf = NaN.
+    z_end, z_mean, zdot = bristle_step(0.0, 1.0e300, 1.0e-4, 1.0e10, 1.0e-3)
+    assert (z_end, z_mean) == (1.0e-13, 1.0e-13)
+    assert zdot == pytest.approx(1.0e-9)
