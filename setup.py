@@ -37,9 +37,7 @@ NAMES = runpy.run_path(str(HERE / PACKAGE / "core" / "names.py"))
 NODES: tuple[str, ...] = NAMES["NODE_NAMES"]
 #: The user-facing CLI.
 CLI: str = NAMES["CLI_NAME"]
-#: The container: ``ros2 run dc_servo_friction servo --nodes drive,controller,...`` hosts several nodes in one process.
-CONTAINER: str = NAMES["CONTAINER_NAME"]
-EXECUTABLES = (*NODES, CONTAINER, CLI)
+EXECUTABLES = (*NODES, CLI)
 LIB_DIR = f"lib/{PACKAGE}"
 
 
@@ -76,7 +74,7 @@ setup(
     license=MANIFEST.findtext("license", "").strip(),
     python_requires=">=3.11",
     entry_points={
-        "console_scripts": [f"{name} = {PACKAGE}.nodes.{name}:main" for name in (*NODES, CONTAINER)]
+        "console_scripts": [f"{name} = {PACKAGE}.nodes.{name}:main" for name in NODES]
         + [f"{CLI} = {PACKAGE}.cli.main:main"],
     },
     cmdclass={"bdist_wheel": BdistWheelWithLaunchers},

@@ -35,7 +35,7 @@ from dc_servo_friction.cli.common import add_set_option, set_overrides
 from dc_servo_friction.contract import timing_report_in
 from dc_servo_friction.launching import lockstep_peers
 from dc_servo_friction.rosenv import pick_domain_id, ros_env
-from dc_servo_friction.system.plan import CONTAINER, add_rt_priority, node_command, params_document, stop_rank
+from dc_servo_friction.system.plan import NODES, STOP_ORDER, add_rt_priority, node_command, params_document
 from dc_servo_friction.system.stop import stop_in_order
 
 CLK_TCK = os.sysconf("SC_CLK_TCK")
@@ -54,8 +54,8 @@ def _proc_stats(pid: int) -> dict[str, float]:
     return out
 
 
-def _timing_json(log: Path, node: str | None = None) -> dict[str, Any]:
-    return timing_report_in(log.read_text(errors="replace"), node) or {}
+def _timing_json(log: Path) -> dict[str, Any]:
+    return timing_report_in(log.read_text(errors="replace")) or {}
 
 
 def run_system(  # noqa: PLR0917 - the benchmark's few knobs
@@ -66,14 +66,9 @@ def run_system(  # noqa: PLR0917 - the benchmark's few knobs
     rt_priority: int = 0,
     rate_hz: float = 1000.0,
     overrides: dict[str, Any] | None = None,
-    layout: str = "processes",
 ) -> dict[str, Any]:
-    """Run the five (or four) nodes for one reference of ``duration_s`` in ``layout``; return the measurements.
-
-    ``composed``: the four loop nodes in one `servo` process (the recorder in its own).
-    """
-    loop_nodes = ["model", "controller", "reference", "drive"]
-    names = (["recorder"] if recorder else []) + loop_nodes
+    """Run the five (or four) nodes for one reference of ``duration_s``; return the measurements."""
+    names = [n for n in NODES if recorder or n != "recorder"]
     values = {
         **(overrides or {}),
         "timing.mode": mode,
@@ -94,16 +89,10 @@ def run_system(  # noqa: PLR0917 - the benchmark's few knobs
     procs: dict[str, subprocess.Popen[bytes]] = {}
     logs: dict[str, Path] = {}
     started = time.monotonic()
-    if layout == "composed":
-        names = (["recorder"] if recorder else []) + [CONTAINER]
-        host = {**{n: CONTAINER for n in loop_nodes}, **({"recorder": "recorder"} if recorder else {})}
-    else:
-        host = {n: n for n in names}
     for n in names:
-        logs[n] = tmp / f"{mode}-{layout}-{n}.log"
-        nodes_arg = ["--nodes", ",".join(loop_nodes)] if n == CONTAINER else []
+        logs[n] = tmp / f"{mode}-{n}.log"
         procs[n] = subprocess.Popen(
-            [*node_command(n), *nodes_arg, "--ros-args", "--params-file", str(params)],
+            [*node_command(n), "--ros-args", "--params-file", str(params)],
             env=env,
             stdin=subprocess.DEVNULL,
             stdout=logs[n].open("wb"),
@@ -112,9 +101,8 @@ def run_system(  # noqa: PLR0917 - the benchmark's few knobs
     rss_first: dict[str, float] = {}
     stats: dict[str, dict[str, float]] = {}
     deadline = started + 120.0 + 3.0 * duration_s
-    ref_proc = procs[host["reference"]]
-    while ref_proc.poll() is None:
-        if time.monotonic() > deadline or any(p.poll() is not None for p in procs.values() if p is not ref_proc):
+    while procs["reference"].poll() is None:
+        if time.monotonic() > deadline or any(p.poll() is not None for n, p in procs.items() if n != "reference"):
             break
         time.sleep(0.5)
         for n, p in procs.items():  # the latest figures of each process (the reference exits by itself)
@@ -128,11 +116,11 @@ def run_system(  # noqa: PLR0917 - the benchmark's few knobs
         if p.poll() is None:
             stats[n] = {**stats.get(n, {}), **_proc_stats(p.pid)}
     # One at a time, the recorder last, as `dc-servo run` stops them (dc_servo_friction.system.stop).
-    stop_in_order([procs[n] for n in sorted(procs, key=stop_rank)], grace_s=20.0)
+    stop_in_order([procs[n] for n in STOP_ORDER if n in procs], grace_s=20.0)
     for p in procs.values():
         p.wait()
     codes = {n: p.returncode for n, p in procs.items()}
-    reports = {n: _timing_json(logs[host[n]], n) for n in host}
+    reports = {n: _timing_json(logs[n]) for n in names}
     # The logs live in a temporary directory: keep the end of every failed node's log in the result.
     failed_logs = {n: logs[n].read_text(errors="replace").splitlines()[-40:] for n in names if codes[n] != 0}
     nodes = {}
@@ -148,14 +136,11 @@ def run_system(  # noqa: PLR0917 - the benchmark's few knobs
             "exit_code": codes[n],
         }
     d = reports.get("drive", {})
-    cpu = {n: r.get("cpu_us_per_sample") for n, r in reports.items() if r.get("cpu_us_per_sample") is not None}
     c = d.get("counters", {})
     ticks = sum(v for k, v in c.items() if k.startswith("ticks_") and k != "ticks_start")
     lat = d.get("command_latency_s", {})
     res: dict[str, Any] = {
         "mode": mode,
-        "layout": layout,
-        "cpu_us_per_sample": cpu,
         "rate_hz": rate_hz,
         "duration_s": duration_s,
         "wall_s": round(wall, 2),

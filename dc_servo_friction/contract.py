@@ -63,19 +63,15 @@ def _no_constant(name: str) -> Any:
     raise ValueError(msg)
 
 
-def timing_report_in(text: str, node: str | None = None) -> dict[str, Any] | None:
+def timing_report_in(text: str) -> dict[str, Any] | None:
     """The timing report a node printed at shutdown (its :data:`TIMING_JSON` line), None if absent.
-
-    A process that hosts several nodes prints one line per node: ``node`` picks that node's (default: the first).
 
     Raises:
         ValueError: The line is not strict JSON (``NaN``, ``Infinity``).
     """
     for line in text.splitlines():
         if line.startswith(TIMING_JSON):
-            report = dict(json.loads(line.removeprefix(TIMING_JSON), parse_constant=_no_constant))
-            if node is None or report.get("node") == node:
-                return report
+            return dict(json.loads(line.removeprefix(TIMING_JSON), parse_constant=_no_constant))
     return None
 
 

@@ -67,14 +67,6 @@ class LoopStats:
         diagnostics: Per node (status name), numeric key -> :class:`KeyStats`.
         diagnostics_messages: Number of diagnostics statuses in the bag.
         worst_level: Highest diagnostics level seen (0 OK, 1 WARN, 2 ERROR, 3 STALE; -1 none).
-        in_time_fraction: Share of the drive periods from the first to the last drive/state sample whose
-            applied command answered the previous sample: the command answering k reached the recorder
-            before drive/state k+1 (the drive latches at that publish). A period without drive/state
-            k+1 (skipped or lost) counts as not in time. NaN without drive/state.
-        skipped_periods: Periods the drive skipped (its diagnostics counter, last value; -1 unknown).
-        missing_states: drive/state samples absent from the bag between its first and last one.
-        cpu_us_per_sample: Per node, the CPU time of its process per sample it handled [us] (its
-            diagnostics ``cpu_us_per_sample``, mean over the run; composed nodes share one process).
     """
 
     achieved_rate_hz: float
@@ -91,10 +83,6 @@ class LoopStats:
     diagnostics: dict[str, dict[str, KeyStats]] = field(default_factory=dict)
     diagnostics_messages: int = 0
     worst_level: int = -1
-    in_time_fraction: float = math.nan
-    skipped_periods: int = -1
-    missing_states: int = 0
-    cpu_us_per_sample: dict[str, float] = field(default_factory=dict)
 
     def as_dict(self) -> dict[str, Any]:
         """Plain dict for JSON."""
@@ -199,9 +187,6 @@ def loop_statistics(run: RunData, nominal_rate_hz: float) -> LoopStats | None:
     latency = (command[both] - state[both]) * 1.0e-6
     period_ms = 1.0e3 / nominal_rate_hz if nominal_rate_hz > 0 else math.inf
     levels = [d.level for d in run.diagnostics]
-    diagnostics = diagnostics_summary(run)
-    in_time, missing = in_time_statistics(run, nominal_rate_hz)
-    skipped = diagnostics.get("/drive", {}).get("skipped_periods")
     return LoopStats(
         achieved_rate_hz=rate,
         nominal_rate_hz=nominal_rate_hz,
@@ -214,39 +199,10 @@ def loop_statistics(run: RunData, nominal_rate_hz: float) -> LoopStats | None:
         latency_max_ms=float(latency.max()) if latency.size else math.nan,
         missing_commands=int((have_state & (command < 0)).sum()),
         late_commands=int((latency > period_ms).sum()) if run.timing_mode == "realtime" else -1,
-        diagnostics=diagnostics,
+        diagnostics=diagnostics_summary(run),
         diagnostics_messages=len(run.diagnostics),
         worst_level=max(levels) if levels else -1,
-        in_time_fraction=in_time,
-        skipped_periods=int(skipped.last) if skipped is not None else -1,
-        missing_states=missing,
-        cpu_us_per_sample=cpu_per_sample(run),
     )
-
-
-def in_time_statistics(run: RunData, nominal_rate_hz: float) -> tuple[float, int]:
-    """(in-time fraction, missing drive/state samples) of a ROS run (see :class:`LoopStats`)."""
-    state = run.receive_ns.get("drive/state")
-    command = run.receive_ns.get("drive/command")
-    if state is None or command is None or run.stamp_ns.size < 2 or nominal_rate_hz <= 0:
-        return math.nan, 0
-    k = np.rint(run.stamp_ns * (nominal_rate_hz * 1e-9)).astype(np.int64)
-    periods = int(k[-1] - k[0])
-    consecutive = np.diff(k) == 1
-    answered = (command[:-1] >= 0) & (state[1:] >= 0) & (command[:-1] <= state[1:])
-    in_time = int((consecutive & answered).sum())
-    missing = periods + 1 - int((state >= 0).sum())
-    return in_time / periods, missing
-
-
-def cpu_per_sample(run: RunData) -> dict[str, float]:
-    """Per node, the mean of its diagnostics ``cpu_us_per_sample`` [us] (nodes that report it)."""
-    series: dict[str, list[float]] = {}
-    for d in run.diagnostics:
-        value = _number(d.values.get("cpu_us_per_sample", ""))
-        if value is not None and math.isfinite(value):
-            series.setdefault(d.name.lstrip("/"), []).append(value)
-    return {node: float(np.mean(v)) for node, v in series.items()}
 
 
 def trim_to_reference(run: RunData) -> RunData:
@@ -421,15 +377,6 @@ def format_bag(r: BagReport) -> str:
             f"{loop.missing_commands} missing"
             + (f", {loop.late_commands} late (> 1 period)" if loop.late_commands >= 0 else "")
         )
-        lines.append(
-            f"  in time          {_fmt(loop.in_time_fraction * 100, '.2f')} % of the periods "
-            f"(command answering k before drive/state k+1); skipped periods "
-            f"{loop.skipped_periods if loop.skipped_periods >= 0 else 'unknown'}; "
-            f"drive/state missing {loop.missing_states}"
-        )
-        if loop.cpu_us_per_sample:
-            cpu = ", ".join(f"{n} {v:.0f}" for n, v in sorted(loop.cpu_us_per_sample.items()))
-            lines.append(f"  CPU per sample   [us of its process's CPU] {cpu}")
         if loop.diagnostics:
             lines.append(f"  diagnostics      {loop.diagnostics_messages} statuses, worst level {loop.worst_level}")
             for node, keys in sorted(loop.diagnostics.items()):

@@ -42,16 +42,12 @@ from dc_servo_friction.cli.common import (
 )
 from dc_servo_friction.contract import EXIT_PLANT_FAULT, plant_fault_in
 from dc_servo_friction.core.limits import check_memory
-from dc_servo_friction.core.names import LAYOUTS, STORAGES, TIMING_MODES
+from dc_servo_friction.core.names import STORAGES, TIMING_MODES
 from dc_servo_friction.core.schema import ConfigError
 from dc_servo_friction.domainlock import DomainInUseError, claim
 from dc_servo_friction.system.plan import NODES, STOP_GRACE_S
 from dc_servo_friction.system.servo import ServoSystem
 
-#: The default of ``--layout``. On a machine overloaded by other work, the composed process gets one
-#: share of the CPU where five processes get five, and fell further behind in the measurements (the
-#: bare ping-pong baselines of benchmarks/pingpong.py included): one process per node stays the default.
-DEFAULT_LAYOUT = "processes"
 #: Exit code after Ctrl-C or SIGTERM (as a shell reports SIGINT).
 EXIT_INTERRUPTED = 130
 #: Largest ROS_DOMAIN_ID (Fast DDS's port mapping with the default participant ids).
@@ -71,13 +67,6 @@ def add_parser(parser: argparse.ArgumentParser) -> None:
         choices=TIMING_MODES,
         default="lockstep",
         help="timing.mode of the nodes (default lockstep: deterministic, equals dc-servo simulate)",
-    )
-    parser.add_argument(
-        "--layout",
-        choices=LAYOUTS,
-        default=DEFAULT_LAYOUT,
-        help=f"composed: drive, controller, model, reference in one process (the `servo` executable), the "
-        f"recorder in its own; processes: one process per node (default {DEFAULT_LAYOUT})",
     )
     parser.add_argument("--out", metavar="DIR", help="run directory: bag, params.yaml, logs/ (default out/run-<time>)")
     parser.add_argument("--storage", choices=STORAGES, default="mcap", help="bag storage (default mcap)")
@@ -142,7 +131,6 @@ def _system(args: argparse.Namespace) -> ServoSystem:
             rt_priority=args.rt_priority,
             node_args=_node_args(args.node_args),
             echo=args.verbose,
-            layout=args.layout,
         )
     except (FileExistsError, ConfigError, ValueError) as exc:
         raise CliError(str(exc), EXIT_USAGE) from None
@@ -151,7 +139,7 @@ def _system(args: argparse.Namespace) -> ServoSystem:
 def _watch(system: ServoSystem, timeout: float, show: bool) -> list[tuple[str, int]]:
     """Wait until the reference is done; show its progress; return the nodes that failed (or a timeout)."""
     tty = sys.stderr.isatty()
-    ref = system.process_of("reference")
+    ref = system.processes["reference"]
     start = time.monotonic()
     last_shown = 0.0
     try:
@@ -232,7 +220,7 @@ def _run(args: argparse.Namespace) -> int:
     writable_dir(system.out, "--out")
     timeout = args.timeout if args.timeout else system.default_timeout_s()
     print(
-        f"dc-servo run: {args.timing}, {args.layout}, {config.compensation.mode} on {config.reference.name}, "
+        f"dc-servo run: {args.timing}, {config.compensation.mode} on {config.reference.name}, "
         f"{system.sim_duration_s:g} s, ROS_DOMAIN_ID={system.domain_id}, out {system.out}/",
         file=sys.stderr,
     )

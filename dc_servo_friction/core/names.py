@@ -11,8 +11,6 @@ from __future__ import annotations
 
 #: The node executables: ``ros2 run dc_servo_friction <name>`` starts ``dc_servo_friction.nodes.<name>:main``.
 NODE_NAMES: tuple[str, ...] = ("drive", "model", "controller", "reference", "recorder")
-#: The container executable: ``ros2 run dc_servo_friction servo --nodes drive,controller,...``.
-CONTAINER_NAME = "servo"
 #: The user-facing command (``dc_servo_friction.cli.main:main``).
 CLI_NAME = "dc-servo"
 #: Friction compensation modes (``compensation.mode``): the paper's two readings of eqs. 9-10 and baselines.
@@ -27,10 +25,6 @@ KP_SCHEDULES: tuple[str, ...] = ("paper", "table", "fixed")
 STABILITY_POLICIES: tuple[str, ...] = ("clamp", "refuse")
 #: Timing modes of the ROS nodes (``timing.mode``).
 TIMING_MODES: tuple[str, ...] = ("realtime", "lockstep")
-#: Process layouts of a run (``dc-servo run --layout``): the loop nodes in one process, or one process each.
-LAYOUTS: tuple[str, ...] = ("composed", "processes")
-#: The nodes one process can host together (the `servo` executable), in its start order.
-COMPOSABLE_NODES: tuple[str, ...] = ("model", "controller", "reference", "drive")
 #: What the drive does while ``drive/command`` has a second source (``timing.multiple_publishers``).
 MULTIPLE_PUBLISHER_POLICIES: tuple[str, ...] = ("safe_state", "first_wins")
 #: Backends of the offline engine (``dc_servo_friction.core.engine.simulate``).

@@ -67,10 +67,8 @@ class ServoNode(Node):
         self._diag_pub = self.create_publisher(DiagnosticArray, topic_path("diagnostics"), 10)
         self._diag_last_ns = time.monotonic_ns()
         self._diag_last_samples = 0
-        self._diag_last_cpu_ns = time.process_time_ns()
         self._log_last_ns = 0
         self.started_ns = time.monotonic_ns()
-        self.started_cpu_ns = time.process_time_ns()
 
     # ---- parameters -------------------------------------------------------------------------
     def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
@@ -108,13 +106,6 @@ class ServoNode(Node):
         pub = self.create_publisher(msg_type, topic, data_qos())
         self._data_publishers.append((topic, pub))
         return pub
-
-    def wait_acked(self, timeout_s: float) -> None:
-        """Wait (at most ``timeout_s`` [s] per topic) until the reliable readers of the data topics have everything."""
-        from rclpy.duration import Duration
-
-        for _topic, pub in self._data_publishers:
-            pub.wait_for_all_acked(Duration(nanoseconds=int(timeout_s * NS_PER_S)))
 
     def unmatched_publishers(self) -> list[str]:
         """Data topics with fewer matched subscriptions than ``timing.wait_subscribers``."""
@@ -209,15 +200,9 @@ class ServoNode(Node):
             return
         span = (now - self._diag_last_ns) / NS_PER_S
         rate = (self.samples - self._diag_last_samples) / span if span > 0 else 0.0
-        cpu_ns = time.process_time_ns()
-        handled = self.samples - self._diag_last_samples
-        cpu_us = (cpu_ns - self._diag_last_cpu_ns) / 1e3
-        self._diag_last_ns, self._diag_last_samples, self._diag_last_cpu_ns = now, self.samples, cpu_ns
+        self._diag_last_ns, self._diag_last_samples = now, self.samples
         level, message = self.status()
         kv: dict[str, str] = {"achieved_rate_hz": f"{rate:.1f}", "samples": str(self.samples)}
-        # CPU of the whole process (several nodes in one process report the same figure).
-        kv["cpu_percent"] = f"{cpu_us / 1e4 / span:.1f}" if span > 0 else "nan"
-        kv["cpu_us_per_sample"] = f"{cpu_us / handled:.1f}" if handled > 0 else "nan"
         for name, s in self.stats.items():
             w = s.window()
             for q in ("p50", "p99", "max"):
@@ -238,9 +223,6 @@ class ServoNode(Node):
         """Timing statistics over the whole run (printed at shutdown)."""
         wall = (time.monotonic_ns() - self.started_ns) / NS_PER_S
         out: dict[str, Any] = {"node": self.get_name(), "samples": self.samples, "wall_s": round(wall, 3)}
-        cpu_us = (time.process_time_ns() - self.started_cpu_ns) / 1e3
-        # CPU of the whole process since started_ns (shared by the nodes of one process).
-        out["cpu_us_per_sample"] = round(cpu_us / self.samples, 1) if self.samples else None
         for name, s in self.stats.items():
             out[name + "_s"] = {k: (v if k == "n" else float(f"{v:.3e}")) for k, v in s.run().items()}
         out["rejected"] = dict(self.rejected)
@@ -265,23 +247,9 @@ class ServoNode(Node):
         print(timing_report_line(rep), flush=True)
 
     # ---- the loop ---------------------------------------------------------------------------
-    def poll(self, now_ns: int) -> bool:
-        """The node's work outside its callbacks (waits, deferred publishes, diagnostics); True: it is done.
-
-        The node's own :meth:`loop` calls it after every spin; a process that hosts several nodes
-        (:mod:`dc_servo_friction.nodes.servo`) calls it from its one loop once :meth:`wake_ns` is due.
-        """
-        self.maybe_publish_diagnostics(now_ns)
-        return False
-
-    def wake_ns(self) -> int:
-        """Monotonic time [ns] by which :meth:`poll` is due next."""
-        return self._diag_last_ns + int(self.timing.diagnostics_period * NS_PER_S)
-
     def loop(self, executor: Any, stop: StopFlag) -> int:
-        """Spin and :meth:`poll` until stopped or done; return the exit code (the drive overrides it)."""
+        """Run until stopped; return the exit code (subclasses override)."""
         while not stop:
-            executor.spin_once(timeout_sec=max(0.0, min(0.1, (self.wake_ns() - time.monotonic_ns()) / NS_PER_S)))
-            if self.poll(time.monotonic_ns()):
-                break
+            executor.spin_once(timeout_sec=0.1)
+            self.maybe_publish_diagnostics()
         return 0

@@ -58,9 +58,6 @@ from dc_servo_friction.nodes.process import StopFlag, run_node, spin_batch
 JOIN_S = 2.0
 #: (omega_0 [rad/s], i_A0 [A]) of one model sample, or None.
 Model = tuple[float, float] | None
-#: Poll periods [ns] while waiting for the peers, and while answering the drive.
-_WAIT_POLL_NS = 50_000_000
-_RUN_POLL_NS = 10_000_000
 
 
 class ControllerNode(ServoNode):
@@ -85,8 +82,6 @@ class ControllerNode(ServoNode):
         self._prepared: tuple[Config, GainDecision, PositionController] | None = None
         self.stepped_k = -1  # newest sample the core stepped on (a gap after it: resume)
         self._last_state_ns = time.monotonic_ns()
-        self._wake_ns = 0
-        self._wait_log_ns = 0
         self._build(self.config)
         self.get_logger().info(f"{self.ctrl.mode}: {self.decision.describe()}")
 
@@ -264,42 +259,33 @@ class ControllerNode(ServoNode):
         }
 
     # ---- loop -------------------------------------------------------------------------------
-    def poll(self, now_ns: int) -> bool:
-        """Wait for the drive (and the model), then subscribe; then the lock-step model timeout and logs."""
-        if self.sub_state is None:
-            self._wake_ns = now_ns + _WAIT_POLL_NS
+    def loop(self, executor: Any, stop: StopFlag) -> int:
+        """Wait for the drive (and the model), then answer every drive sample until stopped."""
+        last_log = 0
+        period = self.timing.peer_log_period
+        while not stop:
             what = []
             if self.pub_cmd.get_subscription_count() < 1:
                 what.append("the drive (a drive/command subscriber)")
             if self.uses_model and self.sub_model is not None and self.sub_model.get_publisher_count() < 1:
                 what.append("the model (a model/state publisher)")
             what += self.unmatched_publishers()
-            if what:
-                self._wait_log_ns = self.wait_log(what, self._wait_log_ns)
-            else:
-                self.sub_state = self.create_subscription(JointState, "drive/state", self._on_state, self.qos)
-            return False
-        self._wake_ns = now_ns + _RUN_POLL_NS
-        if self.pending and now_ns - self.pending[0][3] > self._model_timeout_ns:
-            self._drain_pending(now_ns)
-        if now_ns - self._last_state_ns > self.timing.peer_log_period * NS_PER_S:
-            self._last_state_ns = now_ns
-            self.get_logger().info(f"waiting for drive/state (newest sample {self.last_k})")
-        self.maybe_publish_diagnostics(now_ns)
-        return False
-
-    def wake_ns(self) -> int:
-        """The next check of :meth:`poll`."""
-        return self._wake_ns
-
-    def loop(self, executor: Any, stop: StopFlag) -> int:
-        """Wait for the drive (and the model), then answer every drive sample until stopped."""
+            if not what:
+                break
+            last_log = self.wait_log(what, last_log)
+            executor.spin_once(timeout_sec=0.05)
+        if stop:
+            return 0
+        self.sub_state = self.create_subscription(JointState, "drive/state", self._on_state, self.qos)
         while not stop:
-            if self.sub_state is None:
-                executor.spin_once(timeout_sec=_WAIT_POLL_NS / NS_PER_S)
-            else:
-                spin_batch(executor, _RUN_POLL_NS / NS_PER_S)  # the callbacks of 10 ms in one call
-            self.poll(time.monotonic_ns())
+            spin_batch(executor, 0.01)  # the callbacks of 10 ms in one call; the checks below every 10 ms
+            now = time.monotonic_ns()
+            if self.pending and now - self.pending[0][3] > self._model_timeout_ns:
+                self._drain_pending(now)
+            if now - self._last_state_ns > period * NS_PER_S:
+                self._last_state_ns = now
+                self.get_logger().info(f"waiting for drive/state (newest sample {self.last_k})")
+            self.maybe_publish_diagnostics(now)
         return 0
 
 

@@ -34,9 +34,6 @@ friction torque over that period, stamped t_k (the simulated truth, for analysis
   first command per sample (later ones are dropped and counted). More than one publisher on
   ``drive/state`` (another drive, a replay) is reported as ERROR (checked once per diagnostics
   period).
-* Real time: the share of periods whose command answered the previous sample, over the last second,
-  sets the diagnostics level (core.degrade: OK, WARN, ERROR by thresholds); a change of level is
-  logged with the remedies.
 * Inputs: non-finite values, wrong arrays or joint name, stamps not on a sample, answering a sample
   not yet published (future) or not newer than the last accepted (past) are dropped and counted.
   The core clamps the voltage to ``drive.voltage_limit`` and never applies a non-finite one.
@@ -58,7 +55,6 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
 from dc_servo_friction.contract import DRIVE_STARTED, EXIT_PLANT_FAULT, PLANT_FAULT
-from dc_servo_friction.core.degrade import InTimeWindow, level_for, remedy_text
 from dc_servo_friction.core.drive import DcDrive
 from dc_servo_friction.core.params import Config
 from dc_servo_friction.core.sources import SourceGuard
@@ -114,8 +110,6 @@ class DriveNode(ServoNode):
         self.last_verdict = Verdict.START
         self.applied_voltage = 0.0
         self.plant_fault: str | None = None  # why the plant state went non-finite (then the loop ends)
-        self.in_time = InTimeWindow(max(1, round(cfg.control.rate_hz)))  # the last second (core.degrade)
-        self.in_time_level = 0
         self._tick: tuple[int, int, int] | None = None  # realtime: (t0, time of the last tick, its sample) [ns]
         for v in Verdict:
             self.counters[f"ticks_{v.value}"] = 0
@@ -214,8 +208,6 @@ class DriveNode(ServoNode):
         blocked = two and self.timing.multiple_publishers == "safe_state"
         u, verdict = self.latch.latch(k, blocked)
         self.counters[f"ticks_{verdict.value}"] += 1
-        if verdict is not Verdict.START:
-            self.in_time.add(verdict is Verdict.IN_TIME)
         if verdict in (Verdict.LATE, Verdict.SAFE):
             self.counters["deadline_misses"] += 1
         if verdict is Verdict.SAFE:
@@ -261,26 +253,10 @@ class DriveNode(ServoNode):
             if m > 1 and m != self.publishers_on_state:
                 self.get_logger().error(f"{m} publishers on drive/state: another drive (or a replay) on this domain")
             self.publishers_on_state = m
-            self._report_in_time()
             self.maybe_publish_diagnostics(now)
 
-    def _report_in_time(self) -> None:
-        """Real time: log when the in-time level of the last second changes (core.degrade), with the remedies."""
-        if self.lockstep:
-            return
-        frac = self.in_time.fraction
-        level = level_for(frac)
-        if level != self.in_time_level:
-            self.in_time_level = level
-            text = f"{frac:.1%} of the commands in time over the last second"
-            if level == 0:
-                self.get_logger().info(f"{text}: the loop keeps its deadlines again")
-            else:
-                log = self.get_logger().warning if level == 1 else self.get_logger().error
-                log(f"{text}: the loop misses its deadlines; remedies: {remedy_text()}")
-
     def status(self) -> tuple[int, str]:
-        """ERROR for a plant fault or a second source, WARN in the safe state, then the in-time level."""
+        """ERROR for a plant fault or two publishers, WARN in the safe state, OK otherwise."""
         if self.plant_fault is not None:
             return 2, f"{PLANT_FAULT}: {self.plant_fault}"
         if self.two_sources:
@@ -290,9 +266,7 @@ class DriveNode(ServoNode):
         if self.publishers_on_state > 1:
             return 2, f"{self.publishers_on_state} publishers on drive/state"
         if self.safe:
-            return max(1, self.in_time_level), "SAFE STATE: 0 V, no fresh command"
-        if self.in_time_level:
-            return self.in_time_level, f"{self.in_time.fraction:.1%} of the commands in time over the last second"
+            return 1, "SAFE STATE: 0 V, no fresh command"
         return 0, "running"
 
     def extra_values(self) -> dict[str, str]:
@@ -306,7 +280,6 @@ class DriveNode(ServoNode):
             "command_publishers": str(self.publishers_on_command),
             "state_publishers": str(self.publishers_on_state),
             "second_source": str(self.two_sources).lower(),
-            "in_time_fraction_1s": f"{self.in_time.fraction:.4f}",
             **self._drift(),
         }
 
@@ -366,7 +339,7 @@ class DriveNode(ServoNode):
         """Wait for the peers, then run the selected timing mode until stopped (1: peers never came)."""
         if not self._wait_for_peers(executor, stop):
             return 1
-        self.started_ns, self.started_cpu_ns = time.monotonic_ns(), time.process_time_ns()
+        self.started_ns = time.monotonic_ns()
         if self.lockstep:
             self._run_lockstep(executor, stop)
         else:

@@ -25,10 +25,7 @@ from dc_servo_friction.core.reference import trajectory_of
 from dc_servo_friction.core.timing import NS_PER_S, Gate, StampGate, sample_of
 from dc_servo_friction.nodes.base import ServoNode
 from dc_servo_friction.nodes.messages import newest_qos
-
-#: Poll periods [ns] while waiting for the peers, and while following the drive (off the deferred publishes).
-_WAIT_POLL_NS = 50_000_000
-_FOLLOW_POLL_NS = 100_000_000
+from dc_servo_friction.nodes.process import StopFlag
 
 
 def shed_backlog(node: ServoNode, first: int, newest: int, max_lag: int | None) -> int:
@@ -65,8 +62,6 @@ class FollowerNode(ServoNode):
         self.defer_ns = int(self.timing.phase * self.config.control.dt_s * NS_PER_S) if realtime else 0
         self.max_lag = self.timing.follower_max_lag if realtime else None
         self.due: int | None = None
-        self._wake_ns = 0
-        self._wait_log_ns = 0
         self.build(self.config)
 
     def build(self, config: Config) -> None:
@@ -120,29 +115,28 @@ class FollowerNode(ServoNode):
         else:
             self.publish_upto(k)
 
-    def poll(self, now_ns: int) -> bool:
-        """Wait for the peers (:meth:`waiting_for`) and subscribe; then the deferred publish; True: done."""
-        if self.sub_state is None:
-            self._wake_ns = now_ns + _WAIT_POLL_NS
-            what = self.waiting_for()
-            if what:
-                self._wait_log_ns = self.wait_log(what, self._wait_log_ns)
-                return False
-            self.sub_state = self.create_subscription(JointState, "drive/state", self._on_state, newest_qos())
-            self.started()
-            return False
-        self._wake_ns = now_ns + _FOLLOW_POLL_NS
-        due = self.due
-        if due is not None and now_ns >= due:
-            self.due = None
-            self.publish_upto(self.last_k)
-        if now_ns - self._last_state_ns > self.timing.peer_log_period * NS_PER_S:
-            self._last_state_ns = now_ns
-            self.get_logger().info(f"waiting for drive/state (newest sample {self.last_k})")
-        self.maybe_publish_diagnostics(now_ns)
-        return self.after_spin(now_ns)
-
-    def wake_ns(self) -> int:
-        """The pending deferred publish, else the next periodic check."""
-        due = self.due
-        return self._wake_ns if due is None else min(due, self._wake_ns)
+    def loop(self, executor: Any, stop: StopFlag) -> int:
+        """Wait for the peers (:meth:`waiting_for`), then follow the drive until stopped."""
+        last_log = 0
+        while not stop and (what := self.waiting_for()):
+            last_log = self.wait_log(what, last_log)
+            executor.spin_once(timeout_sec=0.05)
+        if stop:
+            return 0
+        self.sub_state = self.create_subscription(JointState, "drive/state", self._on_state, newest_qos())
+        self.started()
+        while not stop:
+            due = self.due
+            executor.spin_once(timeout_sec=0.1 if due is None else max(0.0, (due - time.monotonic_ns()) / NS_PER_S))
+            now = time.monotonic_ns()
+            due = self.due
+            if due is not None and now >= due:
+                self.due = None
+                self.publish_upto(self.last_k)
+            if now - self._last_state_ns > self.timing.peer_log_period * NS_PER_S:
+                self._last_state_ns = now
+                self.get_logger().info(f"waiting for drive/state (newest sample {self.last_k})")
+            self.maybe_publish_diagnostics(now)
+            if self.after_spin(now):
+                break
+        return 0

@@ -26,7 +26,7 @@ import gc
 import os
 import signal
 import sys
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from typing import Any
 
 import rclpy
@@ -37,7 +37,6 @@ from rclpy.utilities import try_shutdown
 
 from dc_servo_friction.core.schema import ConfigError
 from dc_servo_friction.nodes.base import ServoNode
-from dc_servo_friction.nodes.host import host_loop
 from dc_servo_friction.nodes.teardown import exit_after
 from dc_servo_friction.rosenv import SUPERVISOR_ENV, apply_network_defaults
 
@@ -150,19 +149,10 @@ def apply_rt_priority(node: ServoNode) -> None:
 
 
 def run_node(name: str, factory: Callable[[], ServoNode], argv: list[str] | None = None) -> int:
-    """Process entry point of a node: init, build, loop, report, shut down; return the exit code."""
-    return run_nodes(name, [factory], argv)
+    """Process entry point of a node: init, build, loop, report, shut down; return the exit code.
 
-
-def run_nodes(label: str, factories: Sequence[Callable[[], ServoNode]], argv: list[str] | None = None) -> int:
-    """Process entry point of one node or several (composition): init, build, loop, report, shut down.
-
-    Several nodes share one executor (``events``) and one loop: the drive's if it is one of them,
-    which spins the executor so the others' callbacks run inside its periods, and polls the others
-    (:class:`~dc_servo_friction.nodes.host.SharedSpin`). ``label`` names the process in errors.
-    Returns the exit code. Only for a process of its own: once the nodes have run, the process ends with
-    the returned code at the latest :data:`TEARDOWN_S` after their reports
-    (:func:`~dc_servo_friction.nodes.teardown.exit_after`).
+    Only for a process of its own: once the node has run, the process ends with the returned code at
+    the latest :data:`TEARDOWN_S` after its report (:func:`~dc_servo_friction.nodes.teardown.exit_after`).
     """
     args = sys.argv if argv is None else argv
     stop = StopFlag()
@@ -171,46 +161,41 @@ def run_nodes(label: str, factories: Sequence[Callable[[], ServoNode]], argv: li
     signal.signal(signal.SIGINT, stop.set)
     signal.signal(signal.SIGTERM, stop.set)
     follow_supervisor()
-    nodes: list[ServoNode] = []
+    node: ServoNode | None = None
     executor: Any = None
     code = 0
     try:
-        for factory in factories:
-            nodes.append(factory())
-        stop_timeout = max(n.timing.stop_timeout for n in nodes)
-        from_stop = all(n.WATCHDOG_FROM_STOP for n in nodes)
-        if from_stop:
+        node = factory()
+        stop_timeout = node.timing.stop_timeout
+        if node.WATCHDOG_FROM_STOP:
             stop.watchdog_s = stop_timeout
-        executor = make_executor(nodes[0].EXECUTOR if len(nodes) == 1 else "events")
-        for node in nodes:
-            executor.add_node(node)
-        apply_rt_priority(max(nodes, key=lambda n: n.timing.rt_priority))
+        executor = make_executor(node.EXECUTOR)
+        executor.add_node(node)
+        apply_rt_priority(node)
         # Move everything allocated so far (rclpy, numpy, scipy) out of the collector's reach, so a
         # full collection during the loop does not walk it (a pause of many milliseconds otherwise).
         gc.collect()
         gc.freeze()
-        code = host_loop(nodes, executor, stop)
-        if not from_stop:
+        code = node.loop(executor, stop)
+        if not node.WATCHDOG_FROM_STOP:
             arm_stop_watchdog(stop_timeout)
     except ConfigError as exc:
-        print(f"{label}: error: {exc}", file=sys.stderr, flush=True)
+        print(f"{name}: error: {exc}", file=sys.stderr, flush=True)
         code = EXIT_CONFIG
     except (KeyboardInterrupt, ExternalShutdownException):
         code = 0
     finally:
-        for node in nodes:
+        if node is not None:
             try:
                 node.print_report()
             except Exception as exc:
-                print(f"{node.get_name()}: cannot print the timing report: {exc}", file=sys.stderr)
-        if nodes:
-            # The work is flushed (reports printed, the recorder's bag closed): a middleware teardown
+                print(f"{name}: cannot print the timing report: {exc}", file=sys.stderr)
+            # The work is flushed (report printed, the recorder's bag closed): a middleware teardown
             # that livelocks (nodes.teardown) can no longer change the exit code.
             exit_after(TEARDOWN_S, code)
-        # The executor lets go of the nodes' entities before they are destroyed.
-        if executor is not None:
-            executor.shutdown(timeout_sec=1.0)
-        for node in nodes:
+            # The executor lets go of the node's entities before they are destroyed.
+            if executor is not None:
+                executor.shutdown(timeout_sec=1.0)
             node.destroy_node()
         try_shutdown()
         # A repeated SIGINT/SIGTERM during interpreter teardown must not turn exit 0 into -2:

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from dc_servo_friction.core.names import COMPOSABLE_NODES, CONTAINER_NAME, LAYOUTS, NODE_NAMES, STORAGES, TIMING_MODES
+from dc_servo_friction.core.names import NODE_NAMES, STORAGES, TIMING_MODES
 from dc_servo_friction.core.schema import SCHEMA, Value, nest, validate_value
 from dc_servo_friction.launching import lockstep_peers
 
@@ -41,8 +41,6 @@ RECORDER_GRACE_S = 15.0
 #: Parameter names of the recorder node (see dc_servo_friction/nodes/recorder.py).
 RECORDER_OUTPUT_PARAM = "recorder.output"
 RECORDER_STORAGE_PARAM = "recorder.storage"
-#: The executable that hosts several nodes in one process (dc_servo_friction/nodes/servo.py).
-CONTAINER = CONTAINER_NAME
 
 _CONFIG_HEADER = """\
 # Every parameter of the system with its default, in ROS 2 params-file form.
@@ -97,9 +95,7 @@ def ros_args(params: Mapping[str, Any]) -> list[str]:
 
 
 def stop_rank(name: str) -> int:
-    """Position of node ``name`` in :data:`STOP_ORDER` (the container: as the drive; other names last)."""
-    if name == CONTAINER:
-        return 0
+    """Position of node ``name`` in :data:`STOP_ORDER` (other names after every node)."""
     return STOP_ORDER.index(name) if name in STOP_ORDER else len(STOP_ORDER)
 
 
@@ -144,17 +140,6 @@ class NodePlan:
     values: dict[str, Value]
     per_node: dict[str, dict[str, Any]]
     bag: Path | None
-    #: Process name -> the nodes it hosts, in spawn order (``processes`` layout: each node alone).
-    processes: dict[str, tuple[str, ...]] | None = None
-
-    @property
-    def hosts(self) -> dict[str, tuple[str, ...]]:
-        """Process name -> its nodes (one process per node unless the plan says otherwise)."""
-        return self.processes if self.processes is not None else {n: (n,) for n in self.nodes}
-
-    def host_of(self, node: str) -> str:
-        """The process that hosts ``node``."""
-        return next(p for p, hosted in self.hosts.items() if node in hosted)
 
     def document(self) -> dict[str, Any]:
         """The ROS params-file document of this plan (:func:`params_document`)."""
@@ -170,12 +155,8 @@ class NodePlan:
     def command(
         self, name: str, params_file: Path, extra: Sequence[str] = (), bin_dir: Path | None = None
     ) -> list[str]:
-        """The command line of process ``name``: its executable, the params file, then ``extra`` ROS arguments."""
-        hosted = self.hosts.get(name, (name,))
-        exe = [*node_command(name, bin_dir)]
-        if hosted != (name,):
-            exe += ["--nodes", ",".join(hosted)]
-        return [*exe, "--ros-args", "--params-file", str(params_file), *extra]
+        """The command line of node ``name``: its executable, the params file, then ``extra`` ROS arguments."""
+        return [*node_command(name, bin_dir), "--ros-args", "--params-file", str(params_file), *extra]
 
 
 def plan_nodes(
@@ -187,7 +168,6 @@ def plan_nodes(
     storage: str = "mcap",
     rt_priority: int = 0,
     extra_state_readers: int = 0,
-    layout: str = "processes",
 ) -> NodePlan:
     """Plan a run of ``nodes`` (default all five) in timing mode ``timing``.
 
@@ -199,9 +179,6 @@ def plan_nodes(
         storage: The recorder's storage plugin (one of :data:`~dc_servo_friction.core.names.STORAGES`).
         rt_priority: Real time only: SCHED_FIFO priority of the critical path (:func:`add_rt_priority`).
         extra_state_readers: ``drive/state`` subscribers the drive also waits for (in-process probes).
-        layout: ``processes`` (one process per node) or ``composed`` (the loop nodes of
-            :data:`~dc_servo_friction.core.names.COMPOSABLE_NODES` in one :data:`CONTAINER` process,
-            the recorder in its own).
 
     Raises:
         ValueError: An unknown node, timing mode or storage, or a recorder without a bag.
@@ -211,11 +188,8 @@ def plan_nodes(
     if unknown or not chosen:
         msg = f"nodes: {sorted(unknown) or 'none'}: expected a non-empty subset of {', '.join(NODES)}"
         raise ValueError(msg)
-    if timing not in TIMING_MODES or storage not in STORAGES or layout not in LAYOUTS:
-        msg = (
-            f"timing {timing!r} / storage {storage!r} / layout {layout!r}: "
-            f"expected one of {TIMING_MODES} / {STORAGES} / {LAYOUTS}"
-        )
+    if timing not in TIMING_MODES or storage not in STORAGES:
+        msg = f"timing {timing!r} / storage {storage!r}: expected one of {TIMING_MODES} / {STORAGES}"
         raise ValueError(msg)
     names = tuple(n for n in NODES if n in chosen)
     shared: dict[str, Value] = {**values, "timing.mode": validate_value("timing.mode", timing)}
@@ -237,9 +211,4 @@ def plan_nodes(
         for n in names:
             if n != "drive":
                 per_node.setdefault(n, {})["use_sim_time"] = True
-    processes: dict[str, tuple[str, ...]] | None = None
-    hosted = tuple(n for n in names if n in COMPOSABLE_NODES)
-    if layout == "composed" and len(hosted) > 1:
-        processes = {n: (n,) for n in names if n not in hosted}
-        processes[CONTAINER] = hosted
-    return NodePlan(names, shared, per_node, bag if "recorder" in names else None, processes)
+    return NodePlan(names, shared, per_node, bag if "recorder" in names else None)

@@ -175,13 +175,13 @@ class NodeProcess:
         lines = [ln for ln in lines if not ln.startswith((PROGRESS, TIMING_JSON))]
         return "\n".join(lines[-n:])
 
-    def timing_report(self, node: str | None = None) -> dict[str, Any]:
-        """The timing report the node printed at shutdown (its TIMING_JSON line; ``node``'s of several).
+    def timing_report(self) -> dict[str, Any]:
+        """The timing report the node printed at shutdown (its TIMING_JSON line).
 
         Raises:
             AssertionError: No such line in its output (with the end of both logs).
         """
-        report = timing_report_in(self.stdout, node)
+        report = timing_report_in(self.stdout)
         if report is not None:
             return report
         msg = f"{self.name}: no {TIMING_JSON.strip()} in stdout:\n{self.stdout[-2000:]}\n{self.stderr[-2000:]}"

@@ -70,8 +70,6 @@ class ServoSystem:
         echo: Also copy every node's output to stderr, prefixed by its name.
         env: Base environment of the nodes (default: ``os.environ``). Its
             ``ROS_AUTOMATIC_DISCOVERY_RANGE`` is kept if set, else it is ``LOCALHOST``.
-        layout: ``processes`` (one process per node) or ``composed`` (the loop nodes in one
-            ``servo`` process, the recorder in its own); :attr:`processes` is keyed by process.
 
     Raises:
         ConfigError: ``values`` are not valid (:class:`~dc_servo_friction.core.params.Config`).
@@ -93,7 +91,6 @@ class ServoSystem:
         node_args: Mapping[str, Sequence[str]] | None = None,
         echo: bool = False,
         env: Mapping[str, str] | None = None,
-        layout: str = "processes",
     ) -> None:
         """Plan the run (nothing starts before :meth:`start`)."""
         self.out = Path(out)
@@ -108,7 +105,6 @@ class ServoSystem:
             storage=storage,
             rt_priority=rt_priority,
             extra_state_readers=probe_readers,
-            layout=layout,
         )
         self.config = Config.from_values(self.plan.values)
         self.domain_id = private_domain_id() if domain_id is None else domain_id
@@ -140,9 +136,8 @@ class ServoSystem:
         (self.out / "logs").mkdir(parents=True, exist_ok=True)
         params = self.plan.write(self.out / "params.yaml")
         try:
-            for n, hosted in self.plan.hosts.items():
-                extra = [a for h in hosted for a in self.node_args.get(h, ())]
-                cmd = self.plan.command(n, params, extra)
+            for n in self.plan.nodes:
+                cmd = self.plan.command(n, params, self.node_args.get(n, ()))
                 self.processes[n] = NodeProcess(n, cmd, self.env, self.out / "logs" / f"{n}.log", echo=self.echo)
         except BaseException:
             self.stop(failed=True)
@@ -166,24 +161,18 @@ class ServoSystem:
         self._probes.append(p)
         return p
 
-    def process_of(self, node: str) -> NodeProcess:
-        """The process that hosts ``node`` (the node's own in the ``processes`` layout)."""
-        return self.processes[self.plan.host_of(node)]
-
     @property
     def reference_done(self) -> bool:
-        """True once the reference node's process has exited 0 after its last sample."""
-        if "reference" not in self.plan.nodes:
-            return False
-        return self.process_of("reference").poll() == 0
+        """True once the reference node has exited 0 after its last sample."""
+        ref = self.processes.get("reference")
+        return ref is not None and ref.poll() == 0
 
     def failures(self) -> list[tuple[str, int]]:
-        """(process, exit code) of every process that has exited, except the reference's with 0."""
-        done = self.plan.host_of("reference") if "reference" in self.plan.nodes else None
+        """(node, exit code) of every node that has exited, except the reference with 0."""
         out = []
         for n, p in self.processes.items():
             rc = p.poll()
-            if rc is not None and not (n == done and rc == 0):
+            if rc is not None and not (n == "reference" and rc == 0):
                 out.append((n, rc))
         return out
 
@@ -212,8 +201,7 @@ class ServoSystem:
             self._check()
             if time.monotonic() > end:
                 missing = sorted(wanted - set(probe.node.get_node_names()))
-                tail = self.process_of(missing[0]).tail()
-                raise NodeError(missing[0], None, tail, f"not ready after {timeout:g} s")
+                raise NodeError(missing[0], None, self.processes[missing[0]].tail(), f"not ready after {timeout:g} s")
             self._pause()
 
     def wait_done(self, timeout: float | None = None) -> float:
@@ -224,7 +212,7 @@ class ServoSystem:
                 done within ``timeout`` s (default :meth:`default_timeout_s`).
             ValueError: The plan has no reference node.
         """
-        if "reference" not in self.plan.nodes:
+        if "reference" not in self.processes:
             msg = "wait_done: the reference node is not part of this system"
             raise ValueError(msg)
         limit = self.default_timeout_s() if timeout is None else timeout
@@ -232,7 +220,7 @@ class ServoSystem:
         while not self.reference_done:
             self._check()
             if time.monotonic() - start > limit:
-                ref = self.process_of("reference")
+                ref = self.processes["reference"]
                 raise NodeError("reference", None, ref.tail(), f"not done after {limit:g} s")
             self._pause()
         return time.monotonic() - start

@@ -1,4 +1,4 @@
-"""A lock-step ROS run equals the offline engine sample for sample: four node processes, or one composed process."""
+"""A lock-step ROS run (four node processes) equals the offline engine sample for sample."""
 
 from __future__ import annotations
 
@@ -14,11 +14,9 @@ from sensor_msgs.msg import JointState
 
 from dc_servo_friction.contract import JOINT_TOPICS
 from dc_servo_friction.core.engine import simulate
-from dc_servo_friction.core.names import COMPOSABLE_NODES
 from dc_servo_friction.core.params import Config
 from dc_servo_friction.rosenv import private_domain_id as fresh_domain
 from dc_servo_friction.system import Probe, stamps_ns
-from dc_servo_friction.system.process import NodeProcess
 
 DURATION_S = 0.5
 
@@ -32,30 +30,14 @@ def _by_stamp(msgs: list[JointState], field: str, n: int, dt_ns: int) -> np.ndar
     return out
 
 
-def _start(cluster: Cluster, layout: str, params: dict[str, object]) -> tuple[NodeProcess, NodeProcess]:
-    """Start the four loop nodes in ``layout``; return (the reference's process, the drive's)."""
-    if layout == "composed":
-        servo = cluster.start("servo", params, extra=["--", "--nodes", ",".join(COMPOSABLE_NODES)])
-        return servo, servo
-    ref = cluster.start("reference", params)
-    cluster.start("model", params)
-    cluster.start("controller", params)
-    return ref, cluster.start("drive", params)
-
-
-@pytest.mark.parametrize(
-    ("mode", "layout"),
-    [("inverse_model", "processes"), ("model_following", "processes"), ("model_following", "composed")],
-)
-def test_lockstep_run_equals_offline_engine(tmp_path: Path, mode: str, layout: str) -> None:
+@pytest.mark.parametrize("mode", ["inverse_model", "model_following"])
+def test_lockstep_run_equals_offline_engine(tmp_path: Path, mode: str) -> None:
     domain = fresh_domain()
     params = {
         "timing.mode": "lockstep",
         "timing.wait_subscribers": 1,
         "reference.duration": DURATION_S,
         "compensation.mode": mode,
-        "timing.drive_state_subscribers": 4,
-        "timing.lockstep_peers": "controller model reference",
     }
     cluster = Cluster(domain, tmp_path)
     # The probe records 7 topics of a loop that runs as fast as it can: under SCHED_FIFO (if
@@ -63,7 +45,13 @@ def test_lockstep_run_equals_offline_engine(tmp_path: Path, mode: str, layout: s
     probe = Probe(domain, rt_priority=5)
     rec = {t: probe.record(t, JointState) for t in JOINT_TOPICS}
     try:
-        ref, drive = _start(cluster, layout, params)
+        ref = cluster.start("reference", params)
+        cluster.start("model", params)
+        cluster.start("controller", params)
+        drive = cluster.start(
+            "drive",
+            {**params, "timing.drive_state_subscribers": 4, "timing.lockstep_peers": "controller model reference"},
+        )
         config = Config.from_values(params)
         expected = simulate(config)
         n = len(expected.signals["t"])
@@ -96,5 +84,5 @@ def test_lockstep_run_equals_offline_engine(tmp_path: Path, mode: str, layout: s
     for t in ("drive/state", "drive/command", "reference"):
         ks = [round(s / dt_ns) for s in stamps_ns(rec[t])]
         assert ks[:n] == list(range(n)), t
-    rep = drive.timing_report("drive")
+    rep = drive.timing_report()
     assert rep["counters"]["deadline_misses"] == 0

@@ -29,14 +29,14 @@ import pytest
 import dc_servo_friction
 from dc_servo_friction.cli.main import SUBCOMMANDS
 from dc_servo_friction.core import names
-from dc_servo_friction.core.names import CLI_NAME, CONTAINER_NAME, NODE_NAMES
+from dc_servo_friction.core.names import CLI_NAME, NODE_NAMES
 from dc_servo_friction.core.schema import SCHEMA
 from dc_servo_friction.rosenv import ros_env
 
 REPO = Path(__file__).resolve().parents[2]
 PACKAGE = "dc_servo_friction"
 #: The executables we ship: one per node, and the user-facing CLI.
-EXECUTABLES = (*NODE_NAMES, CONTAINER_NAME, CLI_NAME)
+EXECUTABLES = (*NODE_NAMES, CLI_NAME)
 #: exec_depends package.xml must declare: what the nodes import at run time.
 EXEC_DEPENDS = {"rclpy", "std_msgs", "sensor_msgs", "diagnostic_msgs", "rosgraph_msgs"}
 EXEC_DEPENDS |= {"python3-numpy", "python3-scipy", "launch", "launch_ros", "ament_index_python"}
