@@ -107,7 +107,7 @@ def launch_plan(
             params[RECORDER_STORAGE] = storage
         if mode == "lockstep" and name != "drive":
             params["use_sim_time"] = True  # the drive publishes the simulation time on /clock
-        if name == "drive":
+        if name != "recorder":
             params["timing.lockstep_peers"] = lockstep_peers(names)
         plan.append(NodeLaunch(name, params, ends_run=name == "reference"))
     return plan

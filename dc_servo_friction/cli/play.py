@@ -27,6 +27,8 @@ DEPTH = 1000
 
 #: After every publisher has a subscriber (``--wait``), wait this long [s] before the first message.
 MATCH_SETTLE_S = 0.25
+#: At the end, wait up to this long [s] per topic for every subscriber to acknowledge the last messages.
+ACK_TIMEOUT_S = 2.0
 
 
 def qos_for(offered: list[dict[str, Any]]) -> Any:
@@ -94,6 +96,7 @@ def run(args: argparse.Namespace) -> int:
         raise CliError(str(exc)) from None
 
     import rclpy
+    from rclpy.duration import Duration
     from rclpy.signals import SignalHandlerOptions
     from rclpy.utilities import try_shutdown
 
@@ -138,6 +141,10 @@ def run(args: argparse.Namespace) -> int:
             rounds += 1
             if not args.loop:
                 break
+        # The last messages may still be in flight (a reliable sample lost once is sent again): wait for
+        # every subscriber's acknowledgement before the publishers go, or the bag's tail is lost.
+        for pub in pubs.values():
+            pub.wait_for_all_acked(Duration(seconds=ACK_TIMEOUT_S))
         node.destroy_node()
     finally:
         try_shutdown()

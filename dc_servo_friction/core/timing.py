@@ -296,7 +296,7 @@ class TimingParams:
         peer_log_period: Period of the "waiting for" log [s].
         diagnostics_period: Period of the diagnostics topic [s].
         stop_timeout: Longest shutdown before the watchdog ends the process [s].
-        lockstep_peers: Lock-step drive: space-separated names of the nodes it waits for before sample 0.
+        lockstep_peers: Lock-step: the other nodes of the run (the drive waits for them; all for the recorder).
         start_timeout: Drive: longest wait for its peers before it gives up [s].
         settle: Drive: discovery settling time after all peers matched [s].
         exit_when_done: Reference: exit 0 after the last sample.

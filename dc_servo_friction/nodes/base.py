@@ -24,6 +24,10 @@ from dc_servo_friction.core.schema import SPECS, ConfigError, Value, keys_for_no
 from dc_servo_friction.core.timing import NS_PER_S, Gate, StampGate, Stats, TimingParams
 from dc_servo_friction.nodes.messages import check_joint_state, data_qos, stamp_of
 from dc_servo_friction.nodes.parameters import changed_values, descriptor, start_values
+from dc_servo_friction.nodes.peers import subscribed_nodes
+
+#: The node that records every data topic (waited for by name in lock-step).
+RECORDER_NAME = "recorder"
 
 if TYPE_CHECKING:
     from dc_servo_friction.nodes.process import StopFlag
@@ -108,13 +112,23 @@ class ServoNode(Node):
         return pub
 
     def unmatched_publishers(self) -> list[str]:
-        """Data topics with fewer matched subscriptions than ``timing.wait_subscribers``."""
+        """Data topics with fewer matched subscriptions than ``timing.wait_subscribers``.
+
+        In lock-step with the recorder among ``timing.lockstep_peers``, also every data topic the
+        recorder does not subscribe to yet, by name in this node's own graph (which is updated when
+        this node's writer matches the recorder's reader): a count cannot tell the recorder from the
+        drive on ``drive/command``, and the drive cannot see whether the recorder matched another
+        node's writer, so without this the first samples of a late-matched topic were not recorded.
+        """
         want = self.timing.wait_subscribers
+        recorded = self.timing.lockstep and RECORDER_NAME in self.timing.peers and self.get_name() != RECORDER_NAME
         out = []
         for topic, pub in self._data_publishers:
             n = pub.get_subscription_count()
             if n < want:
                 out.append(f"{topic} subscribers {n}/{want}")
+            if recorded and RECORDER_NAME not in subscribed_nodes(self, topic):
+                out.append(f"{RECORDER_NAME} (a {topic} subscriber)")
         return out
 
     def wait_log(self, what: list[str], last_ns: int) -> int:

@@ -196,7 +196,10 @@ def plan_nodes(
     readers = sum(1 for n in names if n in DRIVE_STATE_READERS) + extra_state_readers
     per_node: dict[str, dict[str, Any]] = {}
     if "drive" in names:
-        per_node["drive"] = {"timing.drive_state_subscribers": readers, "timing.lockstep_peers": lockstep_peers(names)}
+        per_node["drive"] = {"timing.drive_state_subscribers": readers}
+    for n in names:
+        if n != "recorder":
+            per_node.setdefault(n, {})["timing.lockstep_peers"] = lockstep_peers(names)
     if "recorder" in names:
         if bag is None:
             msg = "nodes: the recorder needs a bag directory"

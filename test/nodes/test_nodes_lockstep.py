@@ -38,6 +38,7 @@ def test_lockstep_run_equals_offline_engine(tmp_path: Path, mode: str) -> None:
         "timing.wait_subscribers": 1,
         "reference.duration": DURATION_S,
         "compensation.mode": mode,
+        "timing.lockstep_peers": "controller model reference",  # no recorder: the probe records
     }
     cluster = Cluster(domain, tmp_path)
     # The probe records 7 topics of a loop that runs as fast as it can: under SCHED_FIFO (if
@@ -48,10 +49,7 @@ def test_lockstep_run_equals_offline_engine(tmp_path: Path, mode: str) -> None:
         ref = cluster.start("reference", params)
         cluster.start("model", params)
         cluster.start("controller", params)
-        drive = cluster.start(
-            "drive",
-            {**params, "timing.drive_state_subscribers": 4, "timing.lockstep_peers": "controller model reference"},
-        )
+        drive = cluster.start("drive", {**params, "timing.drive_state_subscribers": 4})
         config = Config.from_values(params)
         expected = simulate(config)
         n = len(expected.signals["t"])

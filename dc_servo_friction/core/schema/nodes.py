@@ -25,7 +25,7 @@ def _select(*patterns: str) -> tuple[str, ...]:
 # Timing keys every node uses (ServoNode: diagnostics, shutdown watchdog, scheduling) and those of the
 # nodes that publish data and wait for their peers.
 _EVERY_NODE = ("timing.mode", "timing.rt_priority", "timing.diagnostics_period", "timing.stop_timeout")
-_LOOP_NODE = (*_EVERY_NODE, "timing.wait_subscribers", "timing.peer_log_period")
+_LOOP_NODE = (*_EVERY_NODE, "timing.wait_subscribers", "timing.peer_log_period", "timing.lockstep_peers")
 # The controller's core (PositionController, gain_for) and the model's (NoLoadLoop with the same
 # controller) read the whole experiment except the analysis thresholds.
 _CONTROL_LOOP = ("drive.*", "friction.*", "nominal.*", "control.*", "compensation.*", "reference.*")
@@ -41,7 +41,6 @@ NODE_KEYS: dict[str, tuple[str, ...]] = {
         *_LOOP_NODE,
         "timing.command_timeout",
         "timing.drive_state_subscribers",
-        "timing.lockstep_peers",
         "timing.start_timeout",
         "timing.busy_wait",
         "timing.clock_divider",

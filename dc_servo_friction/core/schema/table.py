@@ -294,8 +294,9 @@ SCHEMA += (
         "timing.lockstep_peers",
         "controller model reference recorder",
         "",
-        "lockstep drive: the nodes (space-separated names, in the drive's namespace) whose drive/state "
-        "subscription it waits for before sample 0",
+        "lockstep: the nodes of the run besides the drive (space-separated names, in one namespace); the "
+        "drive waits for their drive/state subscription before sample 0, and with the recorder among them "
+        "every node waits for the recorder to subscribe to its data topics",
         read_only=True,
     ),
     ParamSpec(
