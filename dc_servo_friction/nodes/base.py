@@ -8,6 +8,7 @@ node (signals, executor, watchdog) is :mod:`dc_servo_friction.nodes.process`.
 from __future__ import annotations
 
 import json
+import signal
 import time
 from collections.abc import Mapping
 from typing import TYPE_CHECKING, Any
@@ -25,6 +26,7 @@ from dc_servo_friction.core.timing import NS_PER_S, Gate, StampGate, Stats, Timi
 from dc_servo_friction.nodes.messages import check_joint_state, data_qos, stamp_of
 from dc_servo_friction.nodes.parameters import changed_values, descriptor, start_values
 from dc_servo_friction.nodes.peers import subscribed_nodes
+from dc_servo_friction.nodes.twins import INSTANCE_KEY, LISTEN_S, TwinWatch
 
 #: The node that records every data topic (waited for by name in lock-step).
 RECORDER_NAME = "recorder"
@@ -73,6 +75,15 @@ class ServoNode(Node):
         self._diag_last_samples = 0
         self._log_last_ns = 0
         self.started_ns = time.monotonic_ns()
+        #: Set by the process (nodes.process.run_node): a refusal stops the loop through it.
+        self.stop_flag: StopFlag | None = None
+        self.twins = TwinWatch(self, self._refuse)
+
+    def _refuse(self, line: str) -> None:
+        """Another system of ours runs here (nodes.twins): log the line and stop (the process exits 2)."""
+        self.get_logger().error(line)
+        if self.stop_flag is not None:
+            self.stop_flag.set(signal.SIGTERM)
 
     # ---- parameters -------------------------------------------------------------------------
     def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
@@ -130,6 +141,19 @@ class ServoNode(Node):
             if recorded and RECORDER_NAME not in subscribed_nodes(self, topic):
                 out.append(f"{RECORDER_NAME} (a {topic} subscriber)")
         return out
+
+    def start_conditions(self) -> list[str]:
+        """What the node still waits for before it starts its work (empty: ready).
+
+        :meth:`unmatched_publishers`, and the first :data:`~dc_servo_friction.nodes.twins.LISTEN_S` of
+        listening for another system (nodes.twins).
+        """
+        what = self.unmatched_publishers()
+        if self.twins.twin is not None:
+            what.append(f"the refusal (a live namesake, process {self.twins.twin})")
+        elif self.twins.listened_s() < LISTEN_S:
+            what.append(f"{LISTEN_S:g} s of listening on /diagnostics for another system")
+        return what
 
     def wait_log(self, what: list[str], last_ns: int) -> int:
         """Log what the node waits for every ``timing.peer_log_period``; return the new last-log time [ns]."""
@@ -226,6 +250,7 @@ class ServoNode(Node):
         for key, value in sorted(self.counters.items()):
             kv[key] = str(value)
         kv.update(self.extra_values())
+        kv[INSTANCE_KEY] = self.twins.instance
         st = DiagnosticStatus(level=bytes([level]), name=self.get_fully_qualified_name(), message=message)
         st.hardware_id = "dc_servo_friction"
         st.values = [KeyValue(key=k, value=v) for k, v in kv.items()]

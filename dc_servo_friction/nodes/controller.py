@@ -269,7 +269,7 @@ class ControllerNode(ServoNode):
                 what.append("the drive (a drive/command subscriber)")
             if self.uses_model and self.sub_model is not None and self.sub_model.get_publisher_count() < 1:
                 what.append("the model (a model/state publisher)")
-            what += self.unmatched_publishers()
+            what += self.start_conditions()
             if not what:
                 break
             last_log = self.wait_log(what, last_log)

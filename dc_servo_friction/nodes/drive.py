@@ -34,6 +34,8 @@ friction torque over that period, stamped t_k (the simulated truth, for analysis
   first command per sample (later ones are dropped and counted). More than one publisher on
   ``drive/state`` (another drive, a replay) is reported as ERROR (checked once per diagnostics
   period).
+* Another system's live drive of the same name and namespace on the domain (nodes.twins): refused,
+  exit 2; the drive starts no loop before it has listened for it.
 * Inputs: non-finite values, wrong arrays or joint name, stamps not on a sample, answering a sample
   not yet published (future) or not newer than the last accepted (past) are dropped and counted.
   The core clamps the voltage to ``drive.voltage_limit`` and never applies a non-finite one.
@@ -298,7 +300,7 @@ class DriveNode(ServoNode):
         n_sub = self.pub_state.get_subscription_count()
         if n_sub < want:
             what.append(f"drive/state subscribers {n_sub}/{want}")
-        what += [w for w in self.unmatched_publishers() if not w.startswith("drive/state ")]
+        what += [w for w in self.start_conditions() if not w.startswith("drive/state ")]
         if self.lockstep:
             # By name: in lock-step every peer must see sample 0 (the recorder included).
             seen = subscribed_nodes(self, "drive/state")
@@ -328,6 +330,8 @@ class DriveNode(ServoNode):
                 return False
             last = self.wait_log(what, last)
             executor.spin_once(timeout_sec=0.05)
+        if stop:
+            return False
         self.publishers_on_command = self.sub_cmd.get_publisher_count()
         end = time.monotonic_ns() + int(self.timing.settle * NS_PER_S)
         while not stop and time.monotonic_ns() < end:
@@ -338,7 +342,7 @@ class DriveNode(ServoNode):
     def loop(self, executor: Any, stop: StopFlag) -> int:
         """Wait for the peers, then run the selected timing mode until stopped (1: peers never came)."""
         if not self._wait_for_peers(executor, stop):
-            return 1
+            return 0 if stop else 1
         self.started_ns = time.monotonic_ns()
         if self.lockstep:
             self._run_lockstep(executor, stop)

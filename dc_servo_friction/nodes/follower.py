@@ -77,7 +77,7 @@ class FollowerNode(ServoNode):
 
     def waiting_for(self) -> list[str]:
         """What the follower waits for before it subscribes to drive/state (empty: ready)."""
-        return self.unmatched_publishers()
+        return self.start_conditions()
 
     def joined(self, k: int) -> None:
         """The first drive sample accepted is ``k`` (0 unless this follower joined a running drive)."""

@@ -102,7 +102,7 @@ class ModelNode(FollowerNode):
 
     def waiting_for(self) -> list[str]:
         """In model_following also the controller (a model/state subscriber)."""
-        what = self.unmatched_publishers()
+        what = self.start_conditions()
         if self.config.compensation.mode == "model_following" and self.pub_state.get_subscription_count() < 1:
             what.append("the controller (a model/state subscriber)")
         return what

@@ -40,7 +40,7 @@ from dc_servo_friction.nodes.base import ServoNode
 from dc_servo_friction.nodes.teardown import exit_after
 from dc_servo_friction.rosenv import SUPERVISOR_ENV, apply_network_defaults
 
-#: Exit code of a node refused because of a bad parameter (as the CLI).
+#: Exit code of a node refused because of a bad parameter (as the CLI), or next to another system (nodes.twins).
 EXIT_CONFIG = 2
 #: Longest middleware teardown [s] after a node's work is flushed; then the process exits with its code.
 TEARDOWN_S = 0.5
@@ -176,7 +176,10 @@ def run_node(name: str, factory: Callable[[], ServoNode], argv: list[str] | None
         # full collection during the loop does not walk it (a pause of many milliseconds otherwise).
         gc.collect()
         gc.freeze()
+        node.stop_flag = stop
         code = node.loop(executor, stop)
+        if node.twins.refusal is not None:
+            code = EXIT_CONFIG
         if not node.WATCHDOG_FROM_STOP:
             arm_stop_watchdog(stop_timeout)
     except ConfigError as exc:
