@@ -100,3 +100,33 @@ def test_claim_without_a_choice_takes_a_free_domain() -> None:
     finally:
         a.release()
     claim(a.domain, ["controller"]).release()  # free again
+
+
+def test_two_runs_at_once_without_a_domain_both_complete(tmp_path: Path) -> None:
+    """Two `make demo` at once: each run takes a free domain of its own, and both record a clean run."""
+    env = ros_env(force_localhost=True)
+    env.pop("ROS_DOMAIN_ID")  # as on a user's machine: nobody chose one
+    outs = [tmp_path / "a", tmp_path / "b"]
+    runs = [
+        subprocess.Popen(
+            _run_cmd(out, "--timing", "lockstep", "--duration", "0.3"),
+            env=env,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        for out in outs
+    ]
+    try:
+        results = [run.communicate(timeout=240.0) for run in runs]
+    finally:
+        for run in runs:
+            if run.poll() is None:
+                run.kill()
+                run.wait()
+    for run, (_, err), out in zip(runs, results, outs, strict=True):
+        assert run.returncode == 0, err[-3000:]
+        data = read_bag(out / "bag")
+        n = round(0.3 * 1000) + 1
+        assert data.counts["drive/state"] >= n and data.counts["drive/command"] >= n, data.counts
+        assert not data.warnings, data.warnings
