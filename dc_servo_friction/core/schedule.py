@@ -17,6 +17,7 @@ computed from sample k is applied from sample k+1 on).
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 from dataclasses import dataclass
@@ -162,6 +163,28 @@ def max_gain(drive: DriveParams, control: ControlParams) -> float:
     return lo
 
 
+#: ControlParams fields that only choose the gain (eq. 11 and the policy), not the loop it is applied to.
+GAIN_CHOICE_FIELDS = ("Kp_schedule", "Kp", "Kp_xd", "Kp_table_xd", "Kp_table_gain", "stability_policy")
+
+
+def without_gain_choice(control: ControlParams) -> ControlParams:
+    """``control`` with the :data:`GAIN_CHOICE_FIELDS` at their defaults (equal for loops differing in gain only)."""
+    defaults = ControlParams()
+    return dataclasses.replace(control, **{f: getattr(defaults, f) for f in GAIN_CHOICE_FIELDS})
+
+
+def _loop_key(control: ControlParams) -> ControlParams:
+    """What the margins depend on: no gain choice, no integral compensation (not in the no-load loop)."""
+    return dataclasses.replace(without_gain_choice(control), integral_wi=ControlParams().integral_wi)
+
+
+# The margin search (tens of margin evaluations) costs about a second, and one evaluation tens of
+# milliseconds: keyed on the loop alone, a change of the gain schedule (a live `ros2 param set` of
+# control.Kp_xd, a sweep over it) reuses them.
+_max_gain = functools.lru_cache(maxsize=256)(max_gain)
+_margins = functools.lru_cache(maxsize=1024)(margins)
+
+
 def requested_gain(control: ControlParams, scale_rad: float) -> float:
     """Return the scheduled P gain [V/rad] for a reference of order of magnitude scale_rad [rad] (eq. 11)."""
     if not (scale_rad > 0.0 and math.isfinite(scale_rad)):
@@ -214,11 +237,12 @@ def schedule_gain(drive: DriveParams, control: ControlParams, scale_rad: float) 
         ConfigError: the policy is ``refuse`` and the scheduled gain violates the margins.
     """
     req = requested_gain(control, scale_rad)
-    limit = max_gain(drive, control)
+    loop = _loop_key(control)
+    limit = _max_gain(drive, loop)
     if req <= limit:
-        return GainDecision(req, req, limit, False, margins(req, drive, control))
+        return GainDecision(req, req, limit, False, _margins(req, drive, loop))
     if control.stability_policy == "refuse":
-        m = margins(req, drive, control)
+        m = _margins(req, drive, loop)
         msg = (
             f"scheduled Kp = {req:.4g} V/rad for x_d = {scale_rad:g} rad violates the margins "
             f"(GM {m.gain_margin_db:.1f} dB, PM {m.phase_margin_deg:.1f} deg; required "
@@ -226,4 +250,4 @@ def schedule_gain(drive: DriveParams, control: ControlParams, scale_rad: float) 
             f"{limit:.4g} V/rad (control.stability_policy = refuse)"
         )
         raise ConfigError(msg)
-    return GainDecision(limit, req, limit, True, margins(limit, drive, control))
+    return GainDecision(limit, req, limit, True, _margins(limit, drive, loop))

@@ -34,6 +34,7 @@ at once, then ``controller/compensation`` (effort u_comp, position = tracking er
 
 from __future__ import annotations
 
+import dataclasses
 import sys
 import time
 from collections import deque
@@ -47,7 +48,7 @@ from dc_servo_friction.core.engine import gain_for
 from dc_servo_friction.core.params import Config
 from dc_servo_friction.core.reference import reference_at, trajectory_of
 from dc_servo_friction.core.resume import resumes_after
-from dc_servo_friction.core.schedule import GainDecision
+from dc_servo_friction.core.schedule import GainDecision, without_gain_choice
 from dc_servo_friction.core.schema import ConfigError
 from dc_servo_friction.core.timing import NS_PER_S, Gate, StampGate, sample_of
 from dc_servo_friction.nodes.base import ServoNode
@@ -58,6 +59,11 @@ from dc_servo_friction.nodes.process import StopFlag, run_node, spin_batch
 JOIN_S = 2.0
 #: (omega_0 [rad/s], i_A0 [A]) of one model sample, or None.
 Model = tuple[float, float] | None
+
+
+def _loop_of(config: Config) -> Config:
+    """``config`` without the gain choice (core.schedule.GAIN_CHOICE_FIELDS): equal for equal loops."""
+    return dataclasses.replace(config, control=without_gain_choice(config.control))
 
 
 class ControllerNode(ServoNode):
@@ -80,6 +86,7 @@ class ControllerNode(ServoNode):
         self.last_k = -1
         self._first_drop_ns: int | None = None
         self._prepared: tuple[Config, GainDecision, PositionController] | None = None
+        self._built_from: Config | None = None
         self.stepped_k = -1  # newest sample the core stepped on (a gap after it: resume)
         self._last_state_ns = time.monotonic_ns()
         self._build(self.config)
@@ -99,14 +106,23 @@ class ControllerNode(ServoNode):
             msg = f"{exc} ({decision.describe()})"
             raise ConfigError(msg) from None
 
-    def _build(self, config: Config) -> None:
+    def _build(self, config: Config) -> bool:
+        """Build the core controller for ``config``; False if the running one was kept (same loop and gain)."""
         self.dt_s = config.control.dt_s
         prepared = self._prepared
         if prepared is not None and prepared[0] == config:
-            self.decision, self.ctrl = prepared[1], prepared[2]  # computed once, by check_values
+            decision, ctrl = prepared[1], prepared[2]  # computed once, by check_values
         else:
-            self.decision, self.ctrl = self._prepare(config)
+            decision, ctrl = self._prepare(config)
         self._prepared = None
+        built = self._built_from
+        # Only the gain choice changed, and the gain it gives did not (e.g. still clamped to the margin
+        # limit): the running controller is the same one, and its filter states stay.
+        keep = built is not None and decision.kp == self.decision.kp and _loop_of(built) == _loop_of(config)
+        self.decision: GainDecision = decision
+        if not keep:
+            self.ctrl: PositionController = ctrl
+        self._built_from = config
         self.traj = trajectory_of(config)
         self.uses_model = self.ctrl.mode == "model_following"
         self.gate = StampGate(self.dt_s, self.timing.stamp_tolerance)
@@ -114,6 +130,7 @@ class ControllerNode(ServoNode):
         self._command_timeout_s = float(self.timing.command_timeout)
         if self.uses_model and self.sub_model is None:
             self.sub_model = self.create_subscription(JointState, "model/state", self._on_model, self.qos)
+        return not keep
 
     def check_values(self, values: Any) -> None:
         """A runtime change must give a valid gain schedule and controller, as at start-up (kept for the apply)."""
@@ -121,9 +138,14 @@ class ControllerNode(ServoNode):
         self._prepared = (config, *self._prepare(config))
 
     def apply_config(self, config: Config) -> None:
-        """Rebuild the controller (filters restart at rest; documented) on a parameter change."""
-        self._build(config)
-        self.get_logger().info(f"controller rebuilt: {self.ctrl.mode}: {self.decision.describe()}")
+        """Rebuild the controller on a parameter change (filters restart at rest).
+
+        Unless only the gain choice changed and the gain did not: then its state is kept.
+        """
+        if self._build(config):
+            self.get_logger().info(f"controller rebuilt: {self.ctrl.mode}: {self.decision.describe()}")
+        else:
+            self.get_logger().info(f"gain unchanged, controller state kept: {self.decision.describe()}")
 
     # ---- inputs -----------------------------------------------------------------------------
     def _on_model(self, msg: JointState) -> None:

@@ -24,6 +24,7 @@ from dc_servo_friction.core.schedule import (
     motor_tf,
     requested_gain,
     schedule_gain,
+    without_gain_choice,
 )
 from dc_servo_friction.core.schema import ConfigError
 
@@ -374,3 +375,17 @@ def test_max_gain_keeps_the_required_gain_margin_when_wc_is_above_nyquist(wc_rat
     assert true >= c.min_gain_margin_db - 1e-6, (
         f"max_gain = {k:.4g} V/rad: reported GM {reported:.2f} dB, distance to instability {true:.2f} dB"
     )
+
+
+@pytest.mark.parametrize("kp_xd", [1.0, 0.5, 0.05, 0.02])
+def test_decisions_with_the_loop_keyed_caches_equal_a_fresh_search(kp_xd: float) -> None:
+    """The margin search is cached on the loop only; every gain choice still gets the exact fresh result."""
+    d = DriveParams()
+    c = replace(ControlParams(), Kp_xd=kp_xd, integral_wi=3.0)
+    decision = schedule_gain(d, c, 0.01)
+    limit = max_gain(d, c)  # uncached, on the full control parameters
+    assert decision.limit == limit
+    assert decision.kp == min(kp_xd / 0.01, limit)
+    assert decision.margins == margins(decision.kp, d, c)
+    assert without_gain_choice(c) == without_gain_choice(replace(c, Kp_xd=3.0, Kp_schedule="fixed", Kp=7.0))
+    assert without_gain_choice(c) != without_gain_choice(replace(c, T_F=2e-3))

@@ -80,6 +80,10 @@ def test_runtime_set_parameters_validated_as_a_whole(tmp_path: Path) -> None:
         got = call(client.get_parameters(["control.T_F"])).values[0]
         assert got.type == ParameterType.PARAMETER_DOUBLE and got.double_value == 0.002
         wait_until(lambda: "controller rebuilt" in ctrl.stderr, 10.0, "the controller to apply the change")
+        # A gain schedule change whose gain stays clamped to the margin limit keeps the running controller.
+        assert set_(Parameter("control.Kp_xd", value=0.5)).successful
+        wait_until(lambda: "gain unchanged, controller state kept" in ctrl.stderr, 10.0, "the unchanged gain")
+        assert ctrl.stderr.count("controller rebuilt") == 1, ctrl.stderr[-2000:]
         rc = ctrl.stop()
     finally:
         probe.close()
