@@ -3,7 +3,7 @@
 The first run holds the lock of its domain (dc_servo_friction.domainlock) for its whole run and
 completes with a clean bag; the second, on the same ROS_DOMAIN_ID, exits 2 within 10 s with one
 line naming the domain, the namespace and the first run's nodes. Without a ROS_DOMAIN_ID a run takes
-the first free domain, so it runs beside the first.
+the first free domain, so it runs beside the first and records a clean run (two `make demo` at once).
 """
 
 from __future__ import annotations
@@ -64,6 +64,18 @@ def test_a_second_run_on_the_same_domain_is_refused_and_the_first_completes(tmp_
             check=False,
         )
         took = time.monotonic() - started
+        # Two `make demo` at once: a run without a chosen domain takes a free one and runs beside the first.
+        beside_env = dict(env)
+        beside_env.pop("ROS_DOMAIN_ID")
+        assert first.poll() is None  # it holds its domain's lock while the other run starts
+        beside = subprocess.run(
+            _run_cmd(tmp_path / "beside", "--timing", "lockstep", "--duration", "0.3"),
+            env=beside_env,
+            capture_output=True,
+            text=True,
+            timeout=120.0,
+            check=False,
+        )
         _, first_err = first.communicate(timeout=180.0)
     finally:
         if first.poll() is None:
@@ -78,6 +90,11 @@ def test_a_second_run_on_the_same_domain_is_refused_and_the_first_completes(tmp_
     assert "controller" in lines[0]
     assert took < 10.0 + import_s, (took, import_s)  # refused within 10 s of its start-up
     assert not (tmp_path / "second").exists()
+    assert beside.returncode == 0, beside.stderr[-3000:]
+    beside_run = read_bag(tmp_path / "beside" / "bag")
+    n = round(0.3 * 1000) + 1
+    assert beside_run.counts["drive/state"] >= n and beside_run.counts["drive/command"] >= n, beside_run.counts
+    assert not beside_run.warnings, beside_run.warnings
     assert first.returncode == 0, first_err[-3000:]
     run = read_bag(first_out / "bag")
     assert not any("truncated" in w for w in run.warnings), run.warnings
@@ -101,32 +118,3 @@ def test_claim_without_a_choice_takes_a_free_domain() -> None:
         a.release()
     claim(a.domain, ["controller"]).release()  # free again
 
-
-def test_two_runs_at_once_without_a_domain_both_complete(tmp_path: Path) -> None:
-    """Two `make demo` at once: each run takes a free domain of its own, and both record a clean run."""
-    env = ros_env(force_localhost=True)
-    env.pop("ROS_DOMAIN_ID")  # as on a user's machine: nobody chose one
-    outs = [tmp_path / "a", tmp_path / "b"]
-    runs = [
-        subprocess.Popen(
-            _run_cmd(out, "--timing", "lockstep", "--duration", "0.3"),
-            env=env,
-            stdout=subprocess.PIPE,
-            stderr=subprocess.PIPE,
-            text=True,
-        )
-        for out in outs
-    ]
-    try:
-        results = [run.communicate(timeout=240.0) for run in runs]
-    finally:
-        for run in runs:
-            if run.poll() is None:
-                run.kill()
-                run.wait()
-    for run, (_, err), out in zip(runs, results, outs, strict=True):
-        assert run.returncode == 0, err[-3000:]
-        data = read_bag(out / "bag")
-        n = round(0.3 * 1000) + 1
-        assert data.counts["drive/state"] >= n and data.counts["drive/command"] >= n, data.counts
-        assert not data.warnings, data.warnings

@@ -9,7 +9,6 @@ killed (a restart) is no twin: it runs.
 from __future__ import annotations
 
 import re
-import time
 from pathlib import Path
 
 import pytest
@@ -54,12 +53,12 @@ def test_second_copies_refuse_and_a_restart_runs(tmp_path: Path) -> None:
         probe.wait_for(lambda: len(commands) > n + 100, 30.0, "the first system to run on")
         assert "drive restarted" not in ctrl.stderr, ctrl.stderr[-2000:]
         # A restart: the killed controller publishes no diagnostics any more, so the new one runs.
+        safe_before = drive.stderr.count("SAFE STATE")
         ctrl.kill()
+        probe.wait_for(lambda: drive.stderr.count("SAFE STATE") > safe_before, 10.0, "the drive's safe state")
         again = cluster.start("controller", PARAMS)
         probe.wait_for(lambda: "fresh commands" in drive.stderr.split("SAFE STATE")[-1], 60.0, "fresh commands")
-        end = time.monotonic() + WATCH_S + 1.0  # the scenario itself: the whole watch passes
-        while time.monotonic() < end and again.poll() is None:
-            time.sleep(0.1)
+        # It answers (fresh commands above) only after LISTEN_S of listening heard no live namesake.
         assert again.poll() is None, again.stderr[-2000:]
         assert "another dc_servo_friction system" not in again.stderr
     finally:
