@@ -150,11 +150,13 @@ def run(
         after_chunk: Called with the number of samples done after each chunk but the last.
 
     Returns:
-        (rows, one per sample, columns :data:`ROW`; wall time of the loop without start-up [s]).
+        (rows, one per sample, columns :data:`ROW`, in column-major order; wall time of the loop without
+        start-up [s]).
     """
     loop = _loop()
     n = int(refs.size)
-    rows = np.empty((n, len(ROW)), dtype=np.float64)
+    # Column-major: each signal's column is contiguous, so the engine takes it without a copy.
+    rows = np.empty((n, len(ROW)), dtype=np.float64, order="F")
     ps = _drive_state(drive, 0.0)
     ms = _drive_state(model.plant, model.pending)
     args = (drive.coefficients, ps, model.plant.coefficients, ms, _controller_args(ctrl))

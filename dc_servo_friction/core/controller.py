@@ -51,6 +51,7 @@ compiled loop calls it compiled.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import replace
 from typing import NamedTuple
@@ -59,7 +60,7 @@ from dc_servo_friction.core.filters import DiscreteTF, QFilter, qfilter_update, 
 from dc_servo_friction.core.kernel import Coefficients, State, kernel
 from dc_servo_friction.core.lugre import LuGreObserver, observer_update
 from dc_servo_friction.core.names import COMPENSATION_MODES
-from dc_servo_friction.core.params import Config, DriveParams
+from dc_servo_friction.core.params import Config, ControlParams, DriveParams
 from dc_servo_friction.core.schedule import controller_tf
 
 #: The compensation modes (:data:`~dc_servo_friction.core.names.COMPENSATION_MODES`).
@@ -197,6 +198,14 @@ class ControlOutput(NamedTuple):
     fallback: bool = False
 
 
+@functools.lru_cache(maxsize=256)
+def _discrete_controller_tf(drive: DriveParams, control: ControlParams) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    # The scipy design costs more than a compiled run; sweeps and mode comparisons build many
+    # controllers of the same (frozen, hashable) nominal drive, so each design is made once.
+    b, a = tustin_tf(*controller_tf(drive, control), control.dt_s)
+    return tuple(b), tuple(a)
+
+
 class PositionController:
     """P (scheduled gain) -> H_R -> H_inv plus compensation; see the module docstring."""
 
@@ -222,9 +231,7 @@ class PositionController:
         self.dt_s = config.control.dt_s
         self.voltage_limit = config.drive.voltage_limit
         self.comp_gain = config.compensation.gain
-        num, den = controller_tf(self.drive, config.control)
-        b, a = tustin_tf(num, den, self.dt_s)
-        self._c = DiscreteTF(b, a)
+        self._c = DiscreteTF(*_discrete_controller_tf(self.drive, config.control))
         comp = config.compensation
         tau_q = comp.tau_q_model_following if mode == "model_following" else comp.tau_q
         #: The Q filter's coefficients (current, omega and command share them; their states are in ``state``).

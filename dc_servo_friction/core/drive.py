@@ -26,6 +26,7 @@ calls as plain Python and the offline engine's compiled loop calls compiled.
 
 from __future__ import annotations
 
+import functools
 import math
 from typing import NamedTuple
 
@@ -52,6 +53,8 @@ class DriveSample(NamedTuple):
     current: float
 
 
+# The matrix exponential is the costly part of a drive's set-up; a sweep over other keys repeats it.
+@functools.lru_cache(maxsize=256)
 def discretize_linear(drive: DriveParams, damping: float, h: float) -> tuple[tuple[float, ...], ...]:
     """Exact ZOH discretization of the linear drive over h [s].
 

@@ -145,7 +145,8 @@ def simulate(
         table, wall = _python_loop(traj.position.tolist(), drive, model, ctrl, progress)
     if progress is not None:
         progress(1.0)
-    signals = {name: table[:, j].copy() for j, name in enumerate(_ROW)}
+    # The compiled loop's table is column-major: its columns are contiguous and taken as they are.
+    signals = {name: np.ascontiguousarray(table[:, j]) for j, name in enumerate(_ROW)}
     signals["t"] = traj.t.copy()
     signals["reference"] = traj.position.copy()
     signals["reference_velocity"] = traj.velocity.copy()

@@ -8,6 +8,7 @@ gain. Coefficients are computed once with scipy; the per-sample updates are kern
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Sequence
 
@@ -94,6 +95,28 @@ def qfilter_update(k: tuple[float, ...], x0: float, x1: float, x: float) -> tupl
     )
 
 
+Rows = tuple[tuple[float, ...], ...]
+
+
+# The scipy discretisation costs more than a compiled run; each controller builds Q filters of the
+# same few time constants, so each is discretised once per process.
+@functools.lru_cache(maxsize=256)
+def _q_matrices(tau_s: float, dt_s: float) -> tuple[Rows, tuple[float, ...], Rows, tuple[float, ...]]:
+    """(A, B, C, D) of Q(s) = 1/(tau s + 1)^2 with outputs (Q, s Q, s^2 Q), Tustin at dt_s, as floats."""
+    wq = 1.0 / tau_s
+    a = np.array([[0.0, 1.0], [-wq * wq, -2.0 * wq]])
+    b = np.array([[0.0], [wq * wq]])
+    c = np.vstack([np.eye(2), a[1:2, :]])
+    d = np.array([[0.0], [0.0], [wq * wq]])
+    ad, bd, cd, dd, _ = signal.cont2discrete((a, b, c, d), dt_s, method="bilinear")
+    return (
+        tuple(tuple(float(v) for v in row) for row in ad),
+        tuple(float(v) for v in bd[:, 0]),
+        tuple(tuple(float(v) for v in row) for row in cd),
+        tuple(float(v) for v in dd[:, 0]),
+    )
+
+
 class QFilter:
     """Second-order low-pass Q(s) = 1/(tau s + 1)^2 with its first and second derivatives.
 
@@ -108,16 +131,11 @@ class QFilter:
         if not (tau_s > 0.0 and math.isfinite(tau_s)):
             msg = f"compensation.tau_q = {tau_s!r} is out of range: expected a finite time constant > 0 s"
             raise ValueError(msg)
-        wq = 1.0 / tau_s
-        a = np.array([[0.0, 1.0], [-wq * wq, -2.0 * wq]])
-        b = np.array([[0.0], [wq * wq]])
-        c = np.vstack([np.eye(2), a[1:2, :]])
-        d = np.array([[0.0], [0.0], [wq * wq]])
-        ad, bd, cd, dd, _ = signal.cont2discrete((a, b, c, d), dt_s, method="bilinear")
-        self._a = [[float(v) for v in row] for row in ad]
-        self._b = [float(v) for v in bd[:, 0]]
-        self._c = [[float(v) for v in row] for row in cd]
-        self._d = [float(v) for v in dd[:, 0]]
+        ad, bd, cd, dd = _q_matrices(tau_s, dt_s)
+        self._a = [list(row) for row in ad]
+        self._b = list(bd)
+        self._c = [list(row) for row in cd]
+        self._d = list(dd)
         #: The same coefficients flat, for :func:`qfilter_update`: one tuple unpack instead of 25 subscripts.
         self.coefficients = (*self._c[0], *self._c[1], *self._c[2], *self._d, *self._a[0], *self._a[1], *self._b)
         self.x0 = 0.0

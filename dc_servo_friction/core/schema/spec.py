@@ -101,13 +101,18 @@ def check_value(spec: ParamSpec, value: Any) -> Value:
     """
     key = spec.key
     kind = spec.kind
-    bad = f"{key} = {value!r} has the wrong type: expected {spec.range_text()}"
+    original = value
+
+    def bad() -> ConfigError:
+        # Built only on an error: the message's text costs more than the check of a good value.
+        return ConfigError(f"{key} = {original!r} has the wrong type: expected {spec.range_text()}")
+
     if kind is bool:
         if isinstance(value, bool):
             return value
         if isinstance(value, str) and value.strip().lower() in ("true", "false", "1", "0", "yes", "no"):
             return value.strip().lower() in ("true", "1", "yes")
-        raise ConfigError(bad)
+        raise bad()
     if kind is str:
         if not isinstance(value, str) or (spec.choices and value not in spec.choices):
             msg = f"{key} = {value!r} is not allowed: expected {spec.range_text()}{nearest(str(value), spec.choices)}"
@@ -119,13 +124,13 @@ def check_value(spec: ParamSpec, value: Any) -> Value:
             try:
                 value = [float(part) for part in text.split(",") if part.strip()]
             except ValueError:
-                raise ConfigError(bad) from None
+                raise bad() from None
         if not isinstance(value, (list, tuple)) or not value or isinstance(value, str):
-            raise ConfigError(bad)
+            raise bad()
         out: list[float] = []
         for item in value:
             if isinstance(item, bool) or not isinstance(item, (int, float)):
-                raise ConfigError(bad)
+                raise bad()
             item_value = _to_float(spec, item)
             _check_number(spec, item_value)
             out.append(item_value)
@@ -133,19 +138,19 @@ def check_value(spec: ParamSpec, value: Any) -> Value:
     # int or float
     number: float
     if isinstance(value, bool):
-        raise ConfigError(bad)
+        raise bad()
     if isinstance(value, str):
         try:
             number = float(value)
         except ValueError:
-            raise ConfigError(bad) from None
+            raise bad() from None
     elif isinstance(value, (int, float)):
         number = _to_float(spec, value)
     else:
-        raise ConfigError(bad)
+        raise bad()
     _check_number(spec, number)
     if kind is int:
         if number != int(number):
-            raise ConfigError(bad)
+            raise bad()
         return int(number)
     return number
