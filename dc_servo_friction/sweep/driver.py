@@ -119,12 +119,15 @@ def run_sweep(
     line = ProgressLine(total, total - left, enabled=progress)
     start = time.perf_counter()
     ran = 0
-    for rows in stream:
-        table.append(rows)
-        ran += len(rows)
-        line.update(len(rows))
-        if on_rows is not None:
-            on_rows(rows)
+    try:
+        for rows in stream:
+            table.append(rows)
+            ran += len(rows)
+            line.update(len(rows))
+            if on_rows is not None:
+                on_rows(rows)
+    finally:
+        table.sync()
     wall = time.perf_counter() - start
     line.finish()
     return SweepRun(out, total, total - left, ran, wall, backend)

@@ -1,7 +1,10 @@
 """The sweep's table: one CSV row per finished run, appended durably, read back by pandas.
 
-Each row is written, flushed and fsync'ed as soon as its run is done, so a killed sweep loses at most
-the runs in flight; a row torn by the kill (no final newline) is cut off when the table is reopened.
+Each row is written and flushed as soon as its run is done, so a killed sweep loses at most the runs
+in flight; a row torn by the kill (no final newline) is cut off when the table is reopened. The file
+is fsync'ed at most once per :data:`SYNC_EVERY_S` and when the sweep ends (:meth:`RunTable.sync`), so
+a crash of the machine loses at most that many seconds of rows (an fsync per row can cost more than
+the run on a busy disk).
 Floats are written with ``repr`` (the shortest text that reads back to the same double), so
 ``pandas.read_csv`` (:func:`read`; pandas 3 parses floats exactly) returns every value bit for bit.
 """
@@ -11,12 +14,17 @@ from __future__ import annotations
 import csv
 import io
 import os
+import time
 from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
     import pandas as pd
+
+
+#: Longest time between two fsyncs of the table while rows are appended [s].
+SYNC_EVERY_S = 1.0
 
 
 class TableError(ValueError):
@@ -39,6 +47,8 @@ class RunTable:
         self.path = path
         self.columns: list[str] | None = None
         self.done: set[str] = set()
+        self._unsynced = False
+        self._synced_at = time.monotonic()
         if path.exists() and path.stat().st_size > 0:
             data = path.read_bytes()
             if not data.endswith(b"\n"):
@@ -68,7 +78,7 @@ class RunTable:
             raise TableError(msg)
 
     def append(self, rows: Sequence[dict[str, object]]) -> None:
-        """Append rows (and the header first, for a new table); durable when this returns."""
+        """Append rows (and the header first, for a new table); flushed when this returns, fsync'ed if it is time."""
         if not rows:
             return
         new = self.columns is None
@@ -89,7 +99,20 @@ class RunTable:
                 writer.writerow([_cell(row[c]) for c in columns])
                 self.done.add(str(row["run_id"]))
             f.flush()
-            os.fsync(f.fileno())
+            self._unsynced = True
+            if time.monotonic() - self._synced_at >= SYNC_EVERY_S:
+                self._fsync(f.fileno())
+
+    def _fsync(self, fd: int) -> None:
+        os.fsync(fd)
+        self._unsynced = False
+        self._synced_at = time.monotonic()
+
+    def sync(self) -> None:
+        """Make every appended row durable (fsync); call it when the sweep ends."""
+        if self._unsynced:
+            with self.path.open("rb") as f:
+                self._fsync(f.fileno())
 
 
 def read(path: Path) -> pd.DataFrame:

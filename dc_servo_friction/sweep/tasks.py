@@ -1,11 +1,13 @@
-"""One task of a sweep (a point with every compared mode) and the function every backend runs on it.
+"""One task of a sweep (a point with every compared mode), batches of tasks, and the function every backend runs.
 
-:func:`run_task` is a plain top-level function of plain data, so a local process pool and a Dask
-cluster run exactly the same code on the same arguments and return the same rows.
+:func:`run_batch` is a plain top-level function of plain data, so a local process pool and a Dask
+cluster run exactly the same code on the same arguments and return the same rows. Tasks travel in
+batches (:func:`batches`): one message per batch instead of one per run.
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -18,6 +20,12 @@ from dc_servo_friction.sweep.spec import Point, SweepSpec, run_id
 
 #: The leading columns of every sweep row, before the swept keys and the run's metrics.
 ID_COLUMNS: tuple[str, ...] = ("run_id", "point")
+
+#: Most tasks in one batch: a killed sweep loses at most the batches in flight.
+MAX_BATCH = 16
+
+#: Batches per worker at least (when there are enough tasks), so the workers end close together.
+BATCHES_PER_WORKER = 4
 
 
 @dataclass(frozen=True)
@@ -52,3 +60,14 @@ def run_task(task: Task) -> list[dict[str, object]]:
         row["diverged"] = not all(bool(np.isfinite(v).all()) for v in result.signals.values())
         rows.append(row)
     return rows
+
+
+def batches(todo: Sequence[Task], workers: int) -> list[list[Task]]:
+    """``todo`` in order, in batches: :data:`BATCHES_PER_WORKER` per worker or more, :data:`MAX_BATCH` tasks at most."""
+    size = max(1, min(MAX_BATCH, len(todo) // (BATCHES_PER_WORKER * max(1, workers))))
+    return [list(todo[j : j + size]) for j in range(0, len(todo), size)]
+
+
+def run_batch(batch: Sequence[Task]) -> list[dict[str, object]]:
+    """The rows of every task of ``batch`` (:func:`run_task`), in order."""
+    return [row for task in batch for row in run_task(task)]

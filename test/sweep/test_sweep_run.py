@@ -110,7 +110,8 @@ def test_a_torn_last_row_is_dropped_and_run_again(pool_table: Path, tmp_path: Pa
 def test_a_killed_sweep_resumes_without_losing_finished_runs(tmp_path: Path) -> None:
     out = tmp_path / "killed.csv"
     cmd = [sys.executable, "-m", "dc_servo_friction.cli.main", "sweep", "--sample", "friction.Fs=uniform:0.02:0.04"]
-    cmd += ["--n", "40", "--seed", "3", "--duration", "0.3", "--workers", "1", "--out", str(out)]
+    # Enough runs that the kill lands mid-way however fast the runs are.
+    cmd += ["--n", "200", "--seed", "3", "--duration", "0.3", "--workers", "1", "--out", str(out)]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, start_new_session=True)
     try:
         deadline = time.monotonic() + 240.0
@@ -120,11 +121,11 @@ def test_a_killed_sweep_resumes_without_losing_finished_runs(tmp_path: Path) -> 
     finally:
         proc.wait(timeout=30)
     done_before = rows_of(out)
-    assert 3 <= len(done_before) < 40, "the sweep was not killed mid-way"
+    assert 3 <= len(done_before) < 200, "the sweep was not killed mid-way"
     assert main(["sweep", *cmd[cmd.index("--sample") :]]) == 0
     rows = rows_of(out)
-    assert len(rows) == 40
-    assert len({r["run_id"] for r in rows}) == 40
+    assert len(rows) == 200
+    assert len({r["run_id"] for r in rows}) == 200
     assert rows[: len(done_before)] == done_before
 
 
