@@ -21,7 +21,9 @@ def add_parser(parser: argparse.ArgumentParser) -> None:
     add_config_options(parser)
     parser.epilog = (
         "examples: --grid drive.R_A=1.6:2.4:5 (START:STOP:COUNT), --grid compensation.tau_q=0.25e-3,0.5e-3 "
-        "(list), --sample friction.Fs=uniform:0.02:0.04 --sample drive.J=normal:2e-4:1e-5 --n 100 --seed 1"
+        "(list), --sample friction.Fs=uniform:0.02:0.04 --sample drive.J=normal:2e-4:1e-5 --n 100 --seed 1; "
+        "plant.friction.NAME (e.g. --grid plant.friction.vs=0.05) changes only the real drive's friction, "
+        "not what lugre_feedforward and the reference take from friction.NAME"
     )
     parser.add_argument("--grid", action="append", default=[], metavar="KEY=SPEC", help="a grid axis (repeatable)")
     parser.add_argument("--sample", action="append", default=[], metavar="KEY=DIST", help="a sampled key (repeatable)")

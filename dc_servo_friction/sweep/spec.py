@@ -4,7 +4,9 @@
 list) give the axes of a full grid; ``--sample KEY=uniform:LOW:HIGH`` or ``KEY=normal:MEAN:STD``
 give ``n`` random draws from one seeded generator, drawn here, before any run is sent anywhere, so a
 seed gives the same points on every backend. With both, every grid point runs every sample. Every
-point is validated as a whole configuration before the sweep starts (:func:`expand`).
+point is validated as a whole configuration before the sweep starts (:func:`expand`). Besides the
+configuration keys, ``plant.friction.NAME`` sweeps the real drive's friction alone
+(:mod:`~dc_servo_friction.sweep.plant`).
 """
 
 from __future__ import annotations
@@ -17,8 +19,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from dc_servo_friction.core.params import Config
 from dc_servo_friction.core.schema import ConfigError, Value, spec_for, validate_value
+from dc_servo_friction.sweep import plant
 
 #: Distributions of ``--sample``.
 DISTRIBUTIONS: tuple[str, ...] = ("uniform", "normal")
@@ -70,7 +72,7 @@ def _split(option: str, text: str) -> tuple[str, str]:
         raise SweepError(msg)
     key = key.strip()
     try:
-        spec = spec_for(key)
+        spec = spec_for(plant.config_key(key))
     except ConfigError as exc:
         msg = f"{option} {text!r}: {exc}"
         raise SweepError(msg) from None
@@ -94,7 +96,7 @@ def _float(option: str, text: str, part: str) -> float:
 
 def _validated(option: str, text: str, key: str, value: object) -> Value:
     try:
-        return validate_value(key, value)
+        return validate_value(plant.config_key(key), value)
     except ConfigError as exc:
         msg = f"{option} {text!r}: {exc}"
         raise SweepError(msg) from None
@@ -137,7 +139,7 @@ def parse_sample(text: str) -> Sample:
     """Parse ``KEY=uniform:LOW:HIGH`` or ``KEY=normal:MEAN:STD``; raise :class:`SweepError` if bad."""
     option = "--sample"
     key, rest = _split(option, text)
-    kind = spec_for(key).kind
+    kind = spec_for(plant.config_key(key)).kind
     if kind is not float:
         msg = f"{option} {text!r}: {key} is not a real-valued parameter"
         raise SweepError(msg)
@@ -218,7 +220,7 @@ def expand(spec: SweepSpec) -> list[Point]:
                 swept[key] = _validated("--sample", f"{key}={value!r}", key, value)
             values = {**spec.base, **swept}
             try:
-                Config.from_values(values)
+                plant.build(values)
             except ConfigError as exc:
                 shown = ", ".join(f"{k}={v!r}" for k, v in swept.items())
                 msg = f"point {len(points)} ({shown}): {exc}"

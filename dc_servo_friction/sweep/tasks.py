@@ -13,8 +13,8 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from dc_servo_friction.core.engine import simulate
-from dc_servo_friction.core.params import Config
 from dc_servo_friction.core.schema import Value
+from dc_servo_friction.sweep import plant
 from dc_servo_friction.sweep.row import result_row
 from dc_servo_friction.sweep.spec import Point, SweepSpec, run_id
 
@@ -50,11 +50,11 @@ def tasks(spec: SweepSpec, points: list[Point], done: set[str]) -> list[Task]:
 
 def run_task(task: Task) -> list[dict[str, object]]:
     """Run every mode of one point; return one row per run (ids, swept values, metrics of `simulate --json`)."""
-    base = Config.from_values(task.values)
+    base, friction = plant.build(task.values)
     rows = []
     for rid, mode in task.runs:
         cfg = replace(base, compensation=replace(base.compensation, mode=mode))
-        result = simulate(cfg)
+        result = simulate(cfg, plant_friction=friction)
         row: dict[str, object] = {"run_id": rid, "point": task.point, **task.swept}
         row.update(result_row(result, cfg.reference.name))
         row["diverged"] = not all(bool(np.isfinite(v).all()) for v in result.signals.values())
