@@ -1,10 +1,11 @@
 """Offline evidence: compensation per mode and scale, robustness, gain scheduling, engine speed.
 
-Usage: ``python benchmarks/bench_offline.py [--json FILE] [--markdown FILE] [--quick]``
+Usage: ``python benchmarks/bench_offline.py [--json FILE] [--markdown FILE]``
 
 Every number comes from :func:`dc_servo_friction.core.engine.simulate` (deterministic), except
-the speed section (wall time: medians of 5 runs). Writes a Markdown report; `make bench` puts it
-into BENCHMARKS.md.
+the speed section (wall time: medians of 5 runs). The robustness and gain-scheduling sections are
+made from `dc-servo sweep` tables (benchmarks/bench_tables.py; the commands head each table).
+Writes a Markdown report; `make bench` puts it into BENCHMARKS.md.
 """
 
 from __future__ import annotations
@@ -16,18 +17,18 @@ import platform
 import statistics
 import sys
 import time
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
+from bench_tables import SECTIONS as SWEEP_SECTIONS
+from bench_tables import fmt_ratio
 
 from dc_servo_friction.analysis.metrics import compute
 from dc_servo_friction.core.drive import DcDrive
 from dc_servo_friction.core.engine import RunResult, simulate, with_overrides
 from dc_servo_friction.core.names import COMPENSATION_MODES
-from dc_servo_friction.core.params import Config, FrictionParams
+from dc_servo_friction.core.params import Config
 from dc_servo_friction.core.reference import SCALES
-from dc_servo_friction.core.schedule import max_gain
 
 MODES = COMPENSATION_MODES
 
@@ -41,11 +42,6 @@ def model_error(result: RunResult) -> float:
     """RMS error of the no-load model itself [rad] (the floor a perfect compensation reaches)."""
     s = result.signals
     return float(np.sqrt(np.mean((s["reference"] - s["model_theta"]) ** 2)))
-
-
-def fmt_ratio(x: float) -> str:
-    """Ratio with one decimal, or 'diverged'."""
-    return f"{x:.1f}x" if math.isfinite(x) else "diverged"
 
 
 def compensation_table(base: Config) -> tuple[str, list[dict[str, object]]]:
@@ -92,88 +88,6 @@ def compensation_table(base: Config) -> tuple[str, list[dict[str, object]]]:
         "`*` gain clamped to the margin limit (GM >= 6 dB, PM >= 30 deg). 'excess removed' = "
         "(RMS_none - RMS_mode) / (RMS_none - RMS_no-load-model): 100 % means the drive tracks like the no-load model."
     )
-    return "\n".join(lines), rows
-
-
-ROBUST_MODES: tuple[tuple[str, dict[str, object]], ...] = (
-    ("inverse_model", {"u_hat_source": "measured"}),
-    ("inverse_model", {"u_hat_source": "command"}),
-    ("lugre_feedforward", {}),
-    ("model_following", {}),
-)
-
-
-def robustness_table(base: Config) -> tuple[str, list[dict[str, object]]]:
-    """Table 2: improvement vs none with a wrong controller model or a different plant friction."""
-    f0 = base.friction
-    cases: list[tuple[str, dict[str, object], FrictionParams | None]] = [("nominal", {}, None)]
-    for name in ("R_A", "L_A", "K_phi", "J"):
-        for fac in (0.8, 1.2):
-            cases.append((f"controller {name} x{fac}", {f"{name}_factor": fac}, None))
-    cases += [
-        ("plant Fc, Fs x2", {}, replace(f0, Fc=2 * f0.Fc, Fs=2 * f0.Fs)),
-        ("plant sigma0 x10", {}, replace(f0, sigma0=10 * f0.sigma0, sigma1=math.sqrt(10) * f0.sigma1)),
-        ("plant vs / 2", {}, replace(f0, vs=0.5 * f0.vs)),
-    ]
-    head = ["case", "none RMS [rad]"] + [
-        f"{m}{' (' + ', '.join(f'{k}={v}' for k, v in o.items()) + ')' if o else ''}" for m, o in ROBUST_MODES
-    ]
-    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
-    rows: list[dict[str, object]] = []
-    for label, nominal, plant in cases:
-        cfg = with_overrides(base, nominal=nominal) if nominal else base
-        none = rms_error(simulate(with_overrides(cfg, compensation={"mode": "none"}), plant_friction=plant))
-        cells = [label, f"{none:.2e}"]
-        for mode, extra in ROBUST_MODES:
-            res = simulate(with_overrides(cfg, compensation={"mode": mode, **extra}), plant_friction=plant)
-            e = rms_error(res)
-            ratio = none / e if e > 0 else math.inf
-            cells.append(fmt_ratio(ratio))
-            rows.append(
-                {"case": label, "mode": mode, **extra, "rms_error_rad": e, "none_rms_rad": none, "ratio": ratio}
-            )
-        lines.append("| " + " | ".join(cells) + " |")
-    lines.append("")
-    lines.append(
-        "Cells: RMS(none) / RMS(mode) on `paper`. 'controller X' = the controller's and no-load model's value of X is "
-        "off by the factor, the plant is unchanged. 'plant ...' = the real friction differs from the defaults; "
-        "lugre_feedforward keeps believing the default friction, the non-model-based modes need no friction model."
-    )
-    return "\n".join(lines), rows
-
-
-def gain_table(base: Config) -> tuple[str, list[dict[str, object]]]:
-    """Table 3: error vs Kp * x_d across and beyond the paper's range, with the margin limit."""
-    amp = base.reference.amplitude
-    cfg_none = base.control
-    limit = max_gain(base.nominal_drive, cfg_none)
-    unstable = max_gain(base.nominal_drive, replace(cfg_none, min_gain_margin_db=0.0, min_phase_margin_deg=0.0))
-    lines = [
-        f"x_d = {amp:g} rad; margin limit (GM >= {cfg_none.min_gain_margin_db:g} dB, PM >= "
-        f"{cfg_none.min_phase_margin_deg:g} deg): Kp = {limit:.3g} V/rad (Kp x_d = {limit * amp:.3g}); "
-        f"stability limit: Kp = {unstable:.3g} V/rad (Kp x_d = {unstable * amp:.3g}).",
-        "",
-        "| Kp x_d [V] | Kp [V/rad] | margins | none RMS [rad] | inverse_model RMS [rad] | ratio |",
-        "|---|---|---|---|---|---|",
-    ]
-    rows: list[dict[str, object]] = []
-    for kpxd in (0.03, 0.05, 0.1, 0.2, 0.3, 0.5, 0.8, 1.0, 1.2, 1.5):
-        kp = kpxd / amp
-        over = kp > unstable
-        status = "unstable" if over else ("ok" if kp <= limit else "below margins")
-        ctrl = {"Kp_schedule": "fixed", "Kp": kp, "stability_policy": "clamp"}
-        # Run at the requested gain even beyond the margins: clamp only guards the schedule, so use
-        # margins of 0 (the stability limit) to let the table show what the margins prevent.
-        ctrl.update(min_gain_margin_db=0.0, min_phase_margin_deg=0.0)
-        if over:
-            rows.append({"kp_xd": kpxd, "kp": kp, "status": status})
-            lines.append(f"| {kpxd:g} | {kp:.3g} | {status} | - | - | - |")
-            continue
-        e_none = rms_error(simulate(with_overrides(base, control=ctrl, compensation={"mode": "none"})))
-        e_inv = rms_error(simulate(with_overrides(base, control=ctrl, compensation={"mode": "inverse_model"})))
-        rows.append({"kp_xd": kpxd, "kp": kp, "status": status, "none_rms_rad": e_none, "inverse_rms_rad": e_inv})
-        ratio = e_none / e_inv if e_inv > 0 and math.isfinite(e_inv) else math.nan
-        lines.append(f"| {kpxd:g} | {kp:.3g} | {status} | {e_none:.3e} | {e_inv:.3e} | {fmt_ratio(ratio)} |")
     return "\n".join(lines), rows
 
 
@@ -230,18 +144,18 @@ def main(argv: list[str] | None = None) -> int:
     base = Config()
     sections = []
     data: dict[str, object] = {"python": sys.version.split()[0], "machine": platform.machine()}
-    for title, fn in (
+    own = (
         ("1. Compensation per mode and scale (offline engine)", compensation_table),
         ("1b. The model_following reading vs its Q filter", model_following_table),
-        ("2. Robustness: wrong controller model, different plant friction (paper reference)", robustness_table),
-        ("3. Gain scheduling: error vs Kp x_d (paper reference)", gain_table),
-    ):
+    )
+    for title, fn in (*own, *SWEEP_SECTIONS):
         t0 = time.perf_counter()
         print(f"[bench_offline] {title} ...", file=sys.stderr, flush=True)
         text, rows = fn(base)
         data[title] = rows
-        cmd = "python benchmarks/bench_offline.py"
-        sections.append(f"### {title}\n\n`{cmd}` ({time.perf_counter() - t0:.0f} s)\n\n{text}\n")
+        # The sweep sections print their own commands (`dc-servo sweep ...`) above their tables.
+        cmd = "`python benchmarks/bench_offline.py` " if (title, fn) in own else ""
+        sections.append(f"### {title}\n\n{cmd}({time.perf_counter() - t0:.0f} s)\n\n{text}\n")
     print("[bench_offline] engine speed ...", file=sys.stderr, flush=True)
     text, speed = speed_section(base)
     data["speed"] = speed
