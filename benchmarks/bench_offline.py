@@ -11,17 +11,15 @@ Writes a Markdown report; `make bench` puts it into BENCHMARKS.md.
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import platform
 import statistics
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 from bench_tables import SECTIONS as SWEEP_SECTIONS
-from bench_tables import fmt_ratio
+from bench_tables import fmt_ratio, write_report
 
 from dc_servo_friction.analysis.metrics import compute
 from dc_servo_friction.core.drive import DcDrive
@@ -160,13 +158,7 @@ def main(argv: list[str] | None = None) -> int:
     text, speed = speed_section(base)
     data["speed"] = speed
     sections.append(f"### 5. Offline engine speed (median of 5)\n\n`python benchmarks/bench_offline.py`\n\n{text}\n")
-    md = "\n".join(sections)
-    if args.markdown:
-        Path(args.markdown).write_text(md, encoding="utf-8")
-    else:
-        print(md)
-    if args.json:
-        Path(args.json).write_text(json.dumps(data, indent=2, default=float) + "\n", encoding="utf-8")
+    write_report("\n".join(sections), data, args.markdown, args.json)
     return 0
 
 

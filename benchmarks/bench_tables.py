@@ -206,6 +206,16 @@ GAIN = "3. Gain scheduling: error vs Kp x_d (paper reference)"
 SECTIONS = ((ROBUSTNESS, robustness_section), (GAIN, gain_section))
 
 
+def write_report(md: str, data: dict[str, Any], markdown: str | None, json_path: str | None) -> None:
+    """Write the Markdown to ``markdown`` (default: stdout) and the numbers as JSON to ``json_path`` if given."""
+    if markdown:
+        Path(markdown).write_text(md, encoding="utf-8")
+    else:
+        print(md)
+    if json_path:
+        Path(json_path).write_text(json.dumps(data, indent=2, default=float) + "\n", encoding="utf-8")
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--json", help="write the tables' numbers as JSON")
@@ -218,13 +228,7 @@ def main(argv: list[str] | None = None) -> int:
         text, rows = fn(Config())
         data[title] = rows
         parts.append(f"### {title}\n\n({time.perf_counter() - t0:.0f} s)\n\n{text}\n")
-    md = "\n".join(parts)
-    if args.markdown:
-        Path(args.markdown).write_text(md, encoding="utf-8")
-    else:
-        print(md)
-    if args.json:
-        Path(args.json).write_text(json.dumps(data, indent=2, default=float) + "\n", encoding="utf-8")
+    write_report("\n".join(parts), data, args.markdown, args.json)
     return 0
 
 
