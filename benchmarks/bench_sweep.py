@@ -1,11 +1,11 @@
 """Engine speed and sweep throughput: real-time factor per mode, compile and cached start-up, runs/min, Dask overhead.
 
-Usage: ``python benchmarks/bench_sweep.py [--json FILE] [--markdown FILE] [--runs N]``
+Usage: ``python benchmarks/bench_sweep.py [--json FILE] [--markdown FILE] [--runs N] [--sweeps K]``
 
 Wall-time figures of a shared machine: medians where repeated. The compile and the cached start-up are
 measured in fresh processes with an empty, then the filled, ``NUMBA_CACHE_DIR``. Throughput is a
 ``dc-servo sweep`` of N paper-reference runs (friction.Fs sampled, the default mode) from a cold
-start (worker processes included).
+start (worker processes included), K times per worker count (median).
 """
 
 from __future__ import annotations
@@ -91,6 +91,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--json", help="write all numbers as JSON")
     parser.add_argument("--markdown", help="write the Markdown section to this file (default: stdout)")
     parser.add_argument("--runs", type=int, default=200, help="runs per throughput sweep (default 200)")
+    parser.add_argument("--sweeps", type=int, default=3, help="sweeps per worker count (default 3, median)")
     parser.add_argument("--repeats", type=int, default=5, help="runs per mode for the real-time factor (median)")
     args = parser.parse_args(argv)
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
@@ -100,16 +101,23 @@ def main(argv: list[str] | None = None) -> int:
     print("[bench_sweep] real-time factor per mode ...", file=sys.stderr, flush=True)
     rtf = realtime_factors(args.repeats)
     print("[bench_sweep] sweeps ...", file=sys.stderr, flush=True)
-    one = sweep(args.runs, workers=1)
-    two = sweep(args.runs, workers=2)
-    dask = dask_overhead(args.runs, two.wall_time_s)
+    # Alternating 1 and 2 workers, so a burst of load from other jobs hits both alike.
+    by_workers: dict[int, list[SweepRun]] = {1: [], 2: []}
+    for _ in range(args.sweeps):
+        for workers, runs in by_workers.items():
+            runs.append(sweep(args.runs, workers=workers))
+    rates = {w: [r.runs_per_min for r in runs] for w, runs in by_workers.items()}
+    median_rate = {w: statistics.median(v) for w, v in rates.items()}
+    pool_wall = statistics.median(r.wall_time_s for r in by_workers[2])
+    dask = dask_overhead(args.runs, pool_wall)
     data = {
         "load_before": load,
         "startup": start,
         "realtime_factor": rtf,
         "sweep_runs": args.runs,
-        "workers_1_runs_per_min": one.runs_per_min,
-        "workers_2_runs_per_min": two.runs_per_min,
+        "workers_1_runs_per_min": median_rate[1],
+        "workers_2_runs_per_min": median_rate[2],
+        "runs_per_min_each": rates,
         "dask": dask,
     }
     lines = [
@@ -124,13 +132,20 @@ def main(argv: list[str] | None = None) -> int:
             f"{r['compiled']:.0f}x / {r['python']:.0f}x |"
         )
     lines += [
-        f"| sweep, {args.runs} paper runs, --workers 1 | {one.runs_per_min:.0f} runs/min |",
-        f"| sweep, {args.runs} paper runs, --workers 2 | {two.runs_per_min:.0f} runs/min |",
+        *(
+            f"| sweep, {args.runs} paper runs, --workers {w}, median of {args.sweeps} | {median_rate[w]:.0f} runs/min "
+            f"({', '.join(f'{x:.0f}' for x in v)}) |"
+            for w, v in rates.items()
+        ),
+        f"| --workers 2 / --workers 1 (medians) | {median_rate[2] / median_rate[1]:.2f} |",
         f"| same sweep on a 2-worker LocalCluster (loopback) | {dask['runs_per_min']:.0f} runs/min, "
         f"{dask['overhead_per_run_ms']:+.1f} ms/run vs the pool, cluster start {dask['cluster_start_s']:.1f} s |",
     ]
     md = (
-        "### 6. Compiled engine and sweep throughput\n\n`python benchmarks/bench_sweep.py`\n\n"
+        "### 6. Compiled engine and sweep throughput\n\n`python benchmarks/bench_sweep.py"
+        + (f" --runs {args.runs}" if args.runs != 200 else "")
+        + (f" --sweeps {args.sweeps}" if args.sweeps != 3 else "")
+        + f"` (load average before: {', '.join(f'{x:.1f}' for x in load)} on {os.cpu_count()} cores)\n\n"
         + "\n".join(lines)
         + "\n"
     )
