@@ -152,8 +152,8 @@ def main(argv: list[str] | None = None) -> int:
         text, rows = fn(base)
         data[title] = rows
         # The sweep sections print their own commands (`dc-servo sweep ...`) above their tables.
-        cmd = "`python benchmarks/bench_offline.py` " if (title, fn) in own else ""
-        sections.append(f"### {title}\n\n{cmd}({time.perf_counter() - t0:.0f} s)\n\n{text}\n")
+        made = "`python benchmarks/bench_offline.py`" if (title, fn) in own else "From these sweeps"
+        sections.append(f"### {title}\n\n{made} ({time.perf_counter() - t0:.0f} s)\n\n{text}\n")
     print("[bench_offline] engine speed ...", file=sys.stderr, flush=True)
     text, speed = speed_section(base)
     data["speed"] = speed

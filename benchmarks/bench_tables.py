@@ -227,7 +227,7 @@ def main(argv: list[str] | None = None) -> int:
         t0 = time.perf_counter()
         text, rows = fn(Config())
         data[title] = rows
-        parts.append(f"### {title}\n\n({time.perf_counter() - t0:.0f} s)\n\n{text}\n")
+        parts.append(f"### {title}\n\nFrom these sweeps ({time.perf_counter() - t0:.0f} s)\n\n{text}\n")
     write_report("\n".join(parts), data, args.markdown, args.json)
     return 0
 
