@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import subprocess
+import sys
 from pathlib import Path
 
 from dc_servo_friction.sweep.row import TIMING_COLUMNS
@@ -47,3 +49,15 @@ def test_appended_rows_are_on_disk_before_the_sync(tmp_path: Path) -> None:
     assert RunTable(path).done == {"a", "b"}
     table.sync()
     assert path.read_text() == "run_id,x\na,1.5\nb,0.1\n"
+
+
+def test_a_fresh_worker_loads_the_compiled_loop_in_its_initializer() -> None:
+    code = (
+        "from dc_servo_friction.core import compiled\n"
+        "from dc_servo_friction.sweep.backends import _init_worker\n"
+        "assert compiled.startup() is None\n"
+        "_init_worker()\n"
+        "print(compiled.startup() is not None)\n"
+    )
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=300)
+    assert proc.stdout.strip() == "True"
