@@ -149,6 +149,7 @@ class ServoNode(Node):
         listening for another system (nodes.twins).
         """
         what = self.unmatched_publishers()
+        self.twins.poll()
         if self.twins.twin is not None:
             what.append(f"the refusal (a live namesake, process {self.twins.twin})")
         elif self.twins.listened_s() < LISTEN_S:

@@ -43,6 +43,9 @@ def instance_id() -> str:
 class TwinWatch:
     """Listens on ``/diagnostics`` for :data:`WATCH_S` for a live namesake of ``node``.
 
+    The subscription stays (a few status messages per second, ignored after the watch): entities are
+    never destroyed from inside a callback, which the executors of this rclpy do not survive reliably.
+
     Attributes:
         instance: This process's :func:`instance_id` (published in the node's diagnostics).
         twin: The other instance once heard (the refusal follows :data:`GATHER_S` later), else None.
@@ -50,7 +53,7 @@ class TwinWatch:
     """
 
     def __init__(self, node: Node, on_twin: Callable[[str], None]) -> None:
-        """Subscribe to ``/diagnostics`` and arm the end of the watch; ``on_twin`` gets the refusal line."""
+        """Subscribe to ``/diagnostics``; ``on_twin`` gets the refusal line."""
         self.node = node
         self.instance = instance_id()
         self.twin: str | None = None
@@ -59,44 +62,31 @@ class TwinWatch:
         self._name = node.get_fully_qualified_name()
         self._seen: set[str] = set()
         self._since = time.monotonic()
+        self._twin_at = 0.0
         self._sub: Any = node.create_subscription(DiagnosticArray, topic_path("diagnostics"), self._on_status, 10)
-        self._timer: Any = node.create_timer(WATCH_S, self._end)
 
     def listened_s(self) -> float:
         """Seconds since the watch began."""
         return time.monotonic() - self._since
 
-    def _end(self) -> None:
-        """The watch is over (or a twin was heard): no more watch timer; no more /diagnostics without a twin."""
-        if self._timer is not None:
-            self.node.destroy_timer(self._timer)
-            self._timer = None
-        if self._sub is not None and self.twin is None:
-            self.node.destroy_subscription(self._sub)
-            self._sub = None
+    def poll(self) -> None:
+        """Give the refusal once :data:`GATHER_S` have passed since the twin was heard (also called per status)."""
+        if self.twin is not None and self.refusal is None and time.monotonic() - self._twin_at >= GATHER_S:
+            self.refusal = self._line(self.twin)
+            self._on_twin(self.refusal)
 
     def _on_status(self, msg: DiagnosticArray) -> None:
+        if self.refusal is not None or (self.twin is None and self.listened_s() > WATCH_S):
+            return
         for st in msg.status:
             self._seen.add(st.name)
             if st.name != self._name or self.twin is not None:
                 continue
             other = next((kv.value for kv in st.values if kv.key == INSTANCE_KEY), "")
             if other and other != self.instance:
-                self.twin = other
-                self._end()
                 # The other system's nodes publish their status within a diagnostics period: name them all.
-                self._timer = self.node.create_timer(GATHER_S, self._refuse)
-
-    def _refuse(self) -> None:
-        if self._timer is not None:
-            self.node.destroy_timer(self._timer)
-            self._timer = None
-        if self._sub is not None:
-            self.node.destroy_subscription(self._sub)
-            self._sub = None
-        if self.refusal is None:
-            self.refusal = self._line(self.twin or "?")
-            self._on_twin(self.refusal)
+                self.twin, self._twin_at = other, time.monotonic()
+        self.poll()
 
     def _line(self, other: str) -> str:
         ns = self.node.get_namespace()
