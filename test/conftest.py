@@ -10,9 +10,13 @@ The installed copies of the package (``colcon_install``, ``pip_prefix``) are fix
 
 from __future__ import annotations
 
+import faulthandler
 import os
+import signal
+import sys
 from collections.abc import Iterator
 from pathlib import Path
+from types import FrameType
 
 import pytest
 from shm_support import SHM_DIR, ShmTracker
@@ -55,6 +59,31 @@ def ros_network() -> Iterator[dict[str, str]]:
         for key in OFF_LOOPBACK_VARS:
             patch.delenv(key, raising=False)
         yield ros_vars
+
+
+# --- A hung test fails instead of hanging the run ----------------------------------------------------------
+
+#: Longest one test's call may take [s]; the slowest take under a minute. Then every thread's stack is printed
+#: and the test fails with TimeoutError, so its own cleanup (stopping its processes) still runs.
+TEST_TIMEOUT_S = 300
+
+
+@pytest.hookimpl(wrapper=True)
+def pytest_runtest_call(item: pytest.Item) -> Iterator[None]:
+    """Arm SIGALRM for :data:`TEST_TIMEOUT_S` around each test's call (the main thread runs it)."""
+
+    def expire(signum: int, frame: FrameType | None) -> None:
+        faulthandler.dump_traceback(file=sys.stderr, all_threads=True)
+        msg = f"{item.nodeid} took longer than {TEST_TIMEOUT_S} s (every thread's stack is above)"
+        raise TimeoutError(msg)
+
+    previous = signal.signal(signal.SIGALRM, expire)
+    signal.alarm(TEST_TIMEOUT_S)
+    try:
+        return (yield)
+    finally:
+        signal.alarm(0)
+        signal.signal(signal.SIGALRM, previous)
 
 
 def pytest_configure(config: pytest.Config) -> None:

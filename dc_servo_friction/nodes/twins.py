@@ -4,11 +4,11 @@
 nodes started by hand (``ros2 run``, ``ros2 launch``, scripts) have no such lock. Every node publishes its
 status on ``/diagnostics`` under its fully qualified name, with an ``instance`` value unique to its process
 (:func:`instance_id`). For its first :data:`WATCH_S` a node listens there: a status of its own name from
-another instance is a second, live copy of this node in the same domain and namespace, that is, another
-system. A node that was killed publishes nothing more, so a restarted node is no twin. On a twin the node
-logs one line naming the domain, the namespace and the nodes there, and stops (exit 2,
-:data:`dc_servo_friction.nodes.process.EXIT_CONFIG`). Two copies started within a diagnostics period of each
-other both refuse.
+another, older instance (by the start time in ``instance``) is a second, live copy of this node in the same
+domain and namespace, that is, another system: the younger copy, never the running one, logs one line naming
+the domain, the namespace and the nodes there, and stops (exit 2,
+:data:`dc_servo_friction.nodes.process.EXIT_CONFIG`). A node that was killed publishes nothing more, so a
+restarted node is no twin.
 """
 
 from __future__ import annotations
@@ -35,9 +35,17 @@ GATHER_S = 1.2
 INSTANCE_KEY = "instance"
 
 
-def instance_id() -> str:
-    """``host:pid`` of this process: unique among the processes of one ROS domain."""
-    return f"{socket.gethostname()}:{os.getpid()}"
+def instance_id(started_s: float) -> str:
+    """``host:pid@start`` of this process: unique in a ROS domain; ``start`` is its wall-clock start [s]."""
+    return f"{socket.gethostname()}:{os.getpid()}@{started_s:.6f}"
+
+
+def _order(instance: str) -> tuple[float, str]:
+    """(start time, instance) of an :func:`instance_id`: the older copy sorts first (unparsable: oldest)."""
+    try:
+        return float(instance.rpartition("@")[2]), instance
+    except ValueError:
+        return -1.0, instance
 
 
 class TwinWatch:
@@ -55,7 +63,7 @@ class TwinWatch:
     def __init__(self, node: Node, on_twin: Callable[[str], None]) -> None:
         """Subscribe to ``/diagnostics``; ``on_twin`` gets the refusal line."""
         self.node = node
-        self.instance = instance_id()
+        self.instance = instance_id(time.time())
         self.twin: str | None = None
         self.refusal: str | None = None
         self._on_twin = on_twin
@@ -83,7 +91,7 @@ class TwinWatch:
             if st.name != self._name or self.twin is not None:
                 continue
             other = next((kv.value for kv in st.values if kv.key == INSTANCE_KEY), "")
-            if other and other != self.instance:
+            if other and other != self.instance and _order(other) < _order(self.instance):
                 # The other system's nodes publish their status within a diagnostics period: name them all.
                 self.twin, self._twin_at = other, time.monotonic()
         self.poll()
