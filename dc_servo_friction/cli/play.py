@@ -25,8 +25,10 @@ from dc_servo_friction.rosenv import apply_network_defaults
 DEPTH = 1000
 
 
-#: After every publisher has a subscriber (``--wait``), wait this long [s] before the first message.
-MATCH_SETTLE_S = 0.25
+#: After every publisher has a subscriber (``--wait``), wait this long [s] before the first message: the
+#: subscriber's side of the match may come later (a reliable volatile reader drops samples before it), and
+#: 0.25 s lost the first 45 of 301 messages once on a loaded machine.
+MATCH_SETTLE_S = 1.0
 #: At the end, wait up to this long [s] per topic for every subscriber to acknowledge the last messages.
 ACK_TIMEOUT_S = 2.0
 

@@ -84,6 +84,10 @@ def _recorder_counts(box: list[object]) -> dict[str, int]:
     return out
 
 
+def _recorder_statuses(box: list[object]) -> int:
+    return sum(st.name.endswith("/recorder") for arr in box for st in arr.status)  # type: ignore[attr-defined]
+
+
 @pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
 def test_sigint_gives_a_complete_bag(storage: str, domain: int, probe: RosProbe, tmp_path: Path) -> None:
     from diagnostic_msgs.msg import DiagnosticArray
@@ -107,6 +111,10 @@ def test_sigint_gives_a_complete_bag(storage: str, domain: int, probe: RosProbe,
             30.0,
             "the recorder to report every message received",
         )
+        # One more status of the recorder after that: its own earlier status has reached its own
+        # subscription (and the bag) by then, however loaded the machine is.
+        n_status = _recorder_statuses(diags)
+        probe.wait_for(lambda: _recorder_statuses(diags) > n_status, 30.0, "one more recorder status")
         if storage == "mcap":  # the parameter fetch is storage independent: checked once
             probe.wait_for(lambda: (bag / "custom_data.json").is_file() and "/probe" in
                            json.loads(json.loads((bag / "custom_data.json").read_text()).get("node_parameters", "{}")),
