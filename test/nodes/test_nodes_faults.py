@@ -7,8 +7,8 @@
    friction and the reference need, and the error within 10 % of the stall's own.
 2. A rogue 24 V publisher on drive/command (the in-test probe answers every drive/state sample it
    sees, as a second controller would, for 1 s, then leaves): the drive holds 0 V
-   (timing.multiple_publishers = safe_state) from the tick its publisher matched until it left;
-   at most 2 periods of its commands are applied.
+   (timing.multiple_publishers = safe_state) from the tick after its publisher matched (at most
+   two periods after its first answer) until it left; at most 2 periods of its commands are applied.
 """
 
 from __future__ import annotations
@@ -149,8 +149,10 @@ def test_a_rogue_publisher_is_never_applied_for_more_than_two_periods(tmp_path: 
     assert len(rogue_periods) <= 2, rogue_periods
     caught = int(re.findall(r"second source on drive/command at sample (\d+)", drive.stderr)[0])
     lifted = int(re.findall(r"one source on drive/command again at sample (\d+)", drive.stderr)[-1])
-    # Its publisher matched before its first answer could arrive: caught before that answer.
-    assert caught <= answered[0] + 1, (caught, answered[0])
+    # Caught within two periods of its first answer. The drive's reader matches the rogue's writer
+    # some time after the probe starts answering (answers written before that match are never
+    # delivered), and the match or its first delivered answer is caught at the next tick.
+    assert caught <= answered[0] + 2, (caught, answered[0])
     assert lifted > answered[-1]
     print(f"rogue: answered {answered[0]}..{answered[-1]}, caught at {caught}, lifted at {lifted}")
     # While it lasted, the drive held 0 V: the controller's commands were not applied either.
