@@ -2,13 +2,22 @@
 
 DDS traffic never leaves loopback: ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``, and each run gets a
 ``ROS_DOMAIN_ID`` of its own unless one is already set (then it is kept).
+
+With loopback discovery no socket is bound beyond loopback either. rmw_fastrtps's own LOCALHOST
+participant binds its UDP sockets on 0.0.0.0 and one on every interface, and a Fast DDS profile
+cannot change that (the rmw adds its own transport). So where the loopback range is the only wish
+(no static peers, no profile file of the user's, Fast DDS), a process of ours asks the rmw for the
+system default and loads :data:`LOOPBACK_PROFILE`: the same participant, whitelisted to 127.0.0.1
+(:func:`apply_network_defaults`, in processes that :func:`claim_process`). :func:`user_env` gives
+the environment back as the user set it, for the processes it starts.
 """
 
 from __future__ import annotations
 
 import itertools
 import os
-from collections.abc import Mapping
+from collections.abc import Mapping, MutableMapping
+from pathlib import Path
 
 #: Domain ids we choose from (Fast DDS ports stay valid up to 232; 0 is the shared default).
 DOMAIN_RANGE = range(1, 101)
@@ -20,6 +29,32 @@ _PRIVATE = itertools.count()
 #: is that process asks the kernel for SIGTERM when the parent dies (nodes run in a process group
 #: of their own there, out of reach of the terminal's Ctrl-C).
 SUPERVISOR_ENV = "DC_SERVO_SUPERVISOR_PID"
+
+RANGE_ENV = "ROS_AUTOMATIC_DISCOVERY_RANGE"
+#: The Fast DDS profile that keeps every socket on 127.0.0.1 (package data).
+LOOPBACK_PROFILE = Path(__file__).with_name("fastdds_loopback.xml")
+#: The variable Fast DDS 2.x reads its default profile file from.
+PROFILE_ENV = "FASTRTPS_DEFAULT_PROFILES_FILE"
+#: Set (to the user's range) where :func:`apply_network_defaults` replaced the rmw's loopback range
+#: with :data:`LOOPBACK_PROFILE`.
+LOOPBACK_MARK = "DC_SERVO_LOOPBACK_PROFILE"
+#: Variables that mean the user configured discovery or Fast DDS beyond the range: then the rmw's
+#: own loopback participant is used as it is.
+_USER_NETWORK_VARS = ("ROS_STATIC_PEERS", "ROS_LOCALHOST_ONLY", PROFILE_ENV, "FASTDDS_DEFAULT_PROFILES_FILE")
+_FASTDDS_RMWS = ("", "rmw_fastrtps_cpp", "rmw_fastrtps_dynamic_cpp")
+_own_process = [False]
+
+
+def claim_process() -> None:
+    """Declare this process ours from its start: no ROS participant exists in it yet.
+
+    Entry points call it (a node executable, `dc-servo` as a command). Fast DDS reads its profile
+    file once per process, at the first participant; a process that already had one (a test, a
+    script that runs our code in its own process) would get the system default without the
+    profile, i.e. multicast on every interface. So :func:`apply_network_defaults` loads the profile
+    only in a claimed process.
+    """
+    _own_process[0] = True
 
 
 def pick_domain_id(salt: int = 0) -> int:
@@ -43,9 +78,34 @@ def apply_network_defaults() -> None:
 
     The single node executables and `dc-servo play/echo/topics` call it, so they apply the default of
     the processes `dc-servo run` starts (:func:`ros_env`); the domain stays the user's (they must meet
-    the run they look at).
+    the run they look at). In a process of ours (:func:`claim_process`) with the loopback range it
+    also keeps every socket on loopback (:func:`loopback_profile_applies`): the rmw is asked for the
+    system default with :data:`LOOPBACK_PROFILE` loaded.
     """
-    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    os.environ.setdefault(RANGE_ENV, "LOCALHOST")
+    if _own_process[0] and loopback_profile_applies(os.environ):
+        os.environ[LOOPBACK_MARK] = os.environ[RANGE_ENV]
+        os.environ[RANGE_ENV] = "SYSTEM_DEFAULT"
+        os.environ[PROFILE_ENV] = str(LOOPBACK_PROFILE)
+
+
+def loopback_profile_applies(env: Mapping[str, str]) -> bool:
+    """True if ``env`` asks for loopback discovery and nothing else of the network, on Fast DDS."""
+    return (
+        env.get(RANGE_ENV) == "LOCALHOST"
+        and LOOPBACK_MARK not in env
+        and not any(env.get(name) for name in _USER_NETWORK_VARS)
+        and env.get("RMW_IMPLEMENTATION", "") in _FASTDDS_RMWS
+    )
+
+
+def user_env(env: MutableMapping[str, str]) -> MutableMapping[str, str]:
+    """Undo :func:`apply_network_defaults`'s profile in ``env`` (in place): the variables as the user set them."""
+    asked = env.pop(LOOPBACK_MARK, None)
+    if asked is not None:
+        env[RANGE_ENV] = asked
+        env.pop(PROFILE_ENV, None)
+    return env
 
 
 def ros_env(
@@ -60,13 +120,14 @@ def ros_env(
     `make demo` force it).
     """
     env = dict(os.environ if base is None else base)
+    user_env(env)  # each child applies the defaults itself
     if force_localhost:
-        env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+        env[RANGE_ENV] = "LOCALHOST"
         # Nothing may point discovery elsewhere: static peers and Fast DDS profile files go too.
         for name in ("ROS_STATIC_PEERS", "FASTDDS_DEFAULT_PROFILES_FILE", "FASTRTPS_DEFAULT_PROFILES_FILE"):
             env.pop(name, None)
     else:
-        env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+        env.setdefault(RANGE_ENV, "LOCALHOST")
     if domain_id is not None:
         env["ROS_DOMAIN_ID"] = str(domain_id)
     elif not env.get("ROS_DOMAIN_ID"):

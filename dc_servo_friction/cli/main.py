@@ -53,9 +53,16 @@ EXIT_BROKEN_PIPE = 128 + signal.SIGPIPE
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of `dc-servo`; returns the exit code.
 
+    Without ``argv`` (the command line of the `dc-servo` process) the process is ours from its start
+    (:func:`~dc_servo_friction.rosenv.claim_process`); with ``argv`` it may be someone else's.
+
     When the reader of stdout goes away (``dc-servo params | head``), the command ends quietly with
     :data:`EXIT_BROKEN_PIPE`: no traceback, and whatever it still had to say goes to /dev/null.
     """
+    if argv is None:  # the `dc-servo` command itself: a process of its own
+        from dc_servo_friction.rosenv import claim_process
+
+        claim_process()
     try:
         code = _dispatch(argv)
         sys.stdout.flush()  # a closed pipe shows here, not in the interpreter's flush at exit

@@ -38,7 +38,7 @@ from rclpy.utilities import try_shutdown
 from dc_servo_friction.core.schema import ConfigError
 from dc_servo_friction.nodes.base import ServoNode
 from dc_servo_friction.nodes.teardown import exit_after
-from dc_servo_friction.rosenv import SUPERVISOR_ENV, apply_network_defaults
+from dc_servo_friction.rosenv import SUPERVISOR_ENV, apply_network_defaults, claim_process
 
 #: Exit code of a node refused because of a bad parameter (as the CLI), or next to another system (nodes.twins).
 EXIT_CONFIG = 2
@@ -156,6 +156,7 @@ def run_node(name: str, factory: Callable[[], ServoNode], argv: list[str] | None
     """
     args = sys.argv if argv is None else argv
     stop = StopFlag()
+    claim_process()
     apply_network_defaults()
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     signal.signal(signal.SIGINT, stop.set)

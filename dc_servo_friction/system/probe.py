@@ -41,7 +41,9 @@ class Probe:
         """Create node ``name`` in a new Context on ``domain``; SCHED_FIFO at ``rt_priority`` while it lives (> 0).
 
         DDS stays on loopback (``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``) unless that variable is
-        already set. SCHED_FIFO applies to every thread of this process, if permitted (else ignored).
+        already set. A probe shares its process with others, so it keeps the rmw's own loopback
+        participant (:func:`~dc_servo_friction.rosenv.claim_process`).
+        SCHED_FIFO applies to every thread of this process, if permitted (else ignored).
         """
         import rclpy
         from rclpy.context import Context

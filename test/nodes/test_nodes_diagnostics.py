@@ -44,8 +44,8 @@ def test_two_namespaced_axes_report_on_one_diagnostics_topic(tmp_path: Path) -> 
         probe.spin_for(0.5)
         codes = cluster.stop_all()
     finally:
+        cluster.stop_all()  # first: a probe destroyed while its peers leave can livelock
         probe.close()
-        cluster.stop_all()
     assert all(rc == 0 for rc in codes.values()), codes
     assert no_traceback(*(p.stderr for p in cluster.procs))
     assert want <= set(seen), seen

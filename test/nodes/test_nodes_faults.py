@@ -73,8 +73,8 @@ def test_sigstop_of_the_controller_resumes_without_a_voltage_kick(tmp_path: Path
         probe.spin_for(2.0)
         codes = cluster.stop_all()
     finally:
+        cluster.stop_all()  # first: a probe destroyed while its peers leave can livelock
         probe.close()
-        cluster.stop_all()
     assert all(rc == 0 for rc in codes.values()), codes
     assert no_traceback(*(p.stderr for p in cluster.procs))
     # The stall is the longest safe period (a loaded machine may add short ones of its own).
@@ -139,8 +139,8 @@ def test_a_rogue_publisher_is_never_applied_for_more_than_two_periods(tmp_path: 
         probe.spin_for(1.0)
         codes = cluster.stop_all()
     finally:
+        cluster.stop_all()  # first: a probe destroyed while its peers leave can livelock
         probe.close()
-        cluster.stop_all()
     assert all(rc == 0 for rc in codes.values()), codes
     assert no_traceback(*(p.stderr for p in cluster.procs))
     assert len(answered) > 0.5 * rate_hz, len(answered)

@@ -80,8 +80,8 @@ def test_frozen_followers_resume_at_the_present_and_count_what_they_skipped(tmp_
         probe.spin_for(0.3)
         codes = cluster.stop_all()
     finally:
+        cluster.stop_all()  # first: a probe destroyed while its peers leave can livelock
         probe.close()
-        cluster.stop_all()
     assert all(rc == 0 for rc in codes.values()), (codes, model.stderr[-2000:])
     assert no_traceback(*(p.stderr for p in cluster.procs))
 

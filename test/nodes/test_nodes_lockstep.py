@@ -59,8 +59,8 @@ def test_lockstep_run_equals_offline_engine(tmp_path: Path, mode: str) -> None:
         probe.wait_for(lambda: all(len(rec[t]) >= n for t in JOINT_TOPICS), 20.0, f"{n} samples on every topic")
         codes = cluster.stop_all()
     finally:
+        cluster.stop_all()  # first: a probe destroyed while its peers leave can livelock
         probe.close()
-        cluster.stop_all()
     assert all(rc == 0 for rc in codes.values()), codes
     assert no_traceback(*(p.stderr for p in cluster.procs))
     dt_ns = round(config.control.dt_s * 1e9)

@@ -86,7 +86,7 @@ def test_runtime_set_parameters_validated_as_a_whole(tmp_path: Path) -> None:
         assert ctrl.stderr.count("controller rebuilt") == 1, ctrl.stderr[-2000:]
         rc = ctrl.stop()
     finally:
+        cluster.stop_all()  # first: a probe destroyed while its peers leave can livelock
         probe.close()
-        cluster.stop_all()
     assert rc == 0
     assert no_traceback(ctrl.stderr)

@@ -147,8 +147,8 @@ def loop_nodes(tmp_path: Path, nodes: tuple[str, ...] = ("model", "controller"))
         loop.start_drive()
         yield loop
     finally:
+        cluster.stop_all()  # first: a probe destroyed while its peers leave can livelock
         probe.close()
-        cluster.stop_all()
 
 
 def _kill_controller_until_safe(loop: Loop) -> int:

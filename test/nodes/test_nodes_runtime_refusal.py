@@ -49,8 +49,8 @@ def test_refused_runtime_sets_leave_drive_and_controller_running_and_finite(tmp_
         assert ctrl.poll() is None and drive.poll() is None
         codes = cluster.stop_all()
     finally:
+        cluster.stop_all()  # first: a probe destroyed while its peers leave can livelock
         probe.close()
-        cluster.stop_all()
     assert all(rc == 0 for rc in codes.values()), codes
     assert all(math.isfinite(v) for m in states for v in (*m.position, *m.velocity, *m.effort))
     assert all(math.isfinite(m.effort[0]) for m in commands)

@@ -3,18 +3,34 @@
 from __future__ import annotations
 
 import os
+from pathlib import Path
 
 import pytest
 
-from dc_servo_friction.rosenv import apply_network_defaults, ros_env
+from dc_servo_friction import rosenv
+from dc_servo_friction.rosenv import (
+    LOOPBACK_MARK,
+    LOOPBACK_PROFILE,
+    PROFILE_ENV,
+    apply_network_defaults,
+    ros_env,
+    user_env,
+)
 
 RANGE = "ROS_AUTOMATIC_DISCOVERY_RANGE"
 
 
+def unset(monkeypatch: pytest.MonkeyPatch, *names: str) -> None:
+    """Unset ``names`` so that the monkeypatch also removes them again if the test sets them."""
+    for name in names:
+        monkeypatch.setenv(name, "")  # recorded as absent or with its value: restored after the test
+        monkeypatch.delenv(name)
+
+
 def test_apply_network_defaults_sets_loopback_when_unset(monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.delenv(RANGE, raising=False)
+    unset(monkeypatch, RANGE, PROFILE_ENV, LOOPBACK_MARK)
     apply_network_defaults()
-    assert os.environ[RANGE] == "LOCALHOST"
+    assert user_env(dict(os.environ))[RANGE] == "LOCALHOST"
     assert ros_env({})[RANGE] == "LOCALHOST"  # the same default as the processes dc-servo run starts
 
 
@@ -23,3 +39,59 @@ def test_apply_network_defaults_keeps_the_users_range(monkeypatch: pytest.Monkey
     apply_network_defaults()
     assert os.environ[RANGE] == "SUBNET"
     assert ros_env()[RANGE] == "SUBNET"
+
+
+# --- loopback sockets: the package's Fast DDS profile where loopback is the only wish --------------------
+
+PROFILE_VARS = (PROFILE_ENV, "FASTDDS_DEFAULT_PROFILES_FILE", LOOPBACK_MARK, "ROS_STATIC_PEERS", "ROS_LOCALHOST_ONLY")
+
+
+@pytest.fixture
+def loopback_only(monkeypatch: pytest.MonkeyPatch) -> pytest.MonkeyPatch:
+    """A process of ours, the loopback range and nothing else of the network set (all restored after)."""
+    monkeypatch.setattr(rosenv, "_own_process", [True])
+    monkeypatch.setenv(RANGE, "LOCALHOST")
+    unset(monkeypatch, "RMW_IMPLEMENTATION", *PROFILE_VARS)
+    return monkeypatch
+
+
+def test_loopback_range_alone_loads_the_loopback_profile(loopback_only: pytest.MonkeyPatch) -> None:
+    apply_network_defaults()
+    assert os.environ[RANGE] == "SYSTEM_DEFAULT"  # not the rmw's LOCALHOST participant (binds 0.0.0.0)
+    assert Path(os.environ[PROFILE_ENV]) == LOOPBACK_PROFILE
+    assert LOOPBACK_PROFILE.is_file()
+    apply_network_defaults()  # twice: the same
+    assert os.environ[LOOPBACK_MARK] == "LOCALHOST"
+    child = ros_env()  # a child gets the variables as the user set them, and applies the defaults itself
+    assert child[RANGE] == "LOCALHOST"
+    assert PROFILE_ENV not in child
+    assert LOOPBACK_MARK not in child
+
+
+@pytest.mark.parametrize(
+    ("name", "value"),
+    [
+        ("ROS_STATIC_PEERS", "192.0.2.7"),  # a peer beyond loopback: the rmw's participant reaches it
+        (PROFILE_ENV, "/a/profile/of/theirs.xml"),
+        ("FASTDDS_DEFAULT_PROFILES_FILE", "/a/profile/of/theirs.xml"),
+        ("RMW_IMPLEMENTATION", "rmw_cyclonedds_cpp"),
+        ("ROS_LOCALHOST_ONLY", "1"),
+    ],
+)
+def test_any_other_network_wish_keeps_the_rmws_loopback(
+    loopback_only: pytest.MonkeyPatch, name: str, value: str
+) -> None:
+    loopback_only.setenv(name, value)
+    apply_network_defaults()
+    assert os.environ[RANGE] == "LOCALHOST"
+    assert LOOPBACK_MARK not in os.environ
+    assert os.environ.get(PROFILE_ENV) == (value if name == PROFILE_ENV else None)
+
+
+def test_a_process_that_is_not_ours_keeps_the_rmws_loopback(loopback_only: pytest.MonkeyPatch) -> None:
+    # It may have had a participant already, which read Fast DDS's profile file: the system default
+    # without the profile would be multicast on every interface.
+    loopback_only.setattr(rosenv, "_own_process", [False])
+    apply_network_defaults()
+    assert os.environ[RANGE] == "LOCALHOST"
+    assert PROFILE_ENV not in os.environ

@@ -1,0 +1,44 @@
+<?xml version="1.0" encoding="UTF-8" ?>
+<!--
+  Loopback discovery with every socket on 127.0.0.1 (rosenv.apply_network_defaults loads it).
+
+  The same participant as rmw_fastrtps's ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST (shared memory and UDP,
+  no multicast, unicast announcements to 127.0.0.1 for up to 32 participants), so it meets every
+  LOCALHOST participant of the machine, but its UDP transport is whitelisted to 127.0.0.1: rmw_fastrtps's
+  own LOCALHOST transport has no whitelist and binds 0.0.0.0 and an output socket on every interface.
+-->
+<dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
+  <profiles>
+    <transport_descriptors>
+      <transport_descriptor>
+        <transport_id>dc_servo_shm</transport_id>
+        <type>SHM</type>
+      </transport_descriptor>
+      <transport_descriptor>
+        <transport_id>dc_servo_loopback_udp</transport_id>
+        <type>UDPv4</type>
+        <interfaceWhiteList>
+          <address>127.0.0.1</address>
+        </interfaceWhiteList>
+        <maxInitialPeersRange>32</maxInitialPeersRange>
+      </transport_descriptor>
+    </transport_descriptors>
+    <participant profile_name="dc_servo_loopback" is_default_profile="true">
+      <rtps>
+        <builtin>
+          <metatrafficUnicastLocatorList>
+            <locator><udpv4/></locator>
+          </metatrafficUnicastLocatorList>
+          <initialPeersList>
+            <locator><udpv4><address>127.0.0.1</address></udpv4></locator>
+          </initialPeersList>
+        </builtin>
+        <userTransports>
+          <transport_id>dc_servo_shm</transport_id>
+          <transport_id>dc_servo_loopback_udp</transport_id>
+        </userTransports>
+        <useBuiltinTransports>false</useBuiltinTransports>
+      </rtps>
+    </participant>
+  </profiles>
+</dds>
