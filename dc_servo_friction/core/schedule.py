@@ -96,56 +96,95 @@ def loop_response(kp: float, drive: DriveParams, control: ControlParams, w: np.n
     return kp * np.polyval(num, z) / np.polyval(den, z)
 
 
+@dataclass(frozen=True)
+class UnitLoop:
+    """The discrete no-load loop C P z^-1 at unit gain: what every gain's margins are read from.
+
+    The gain only scales the loop, so its phase, the frequencies where the phase crosses -180 deg
+    and the loop's value there are the same for every Kp; :meth:`margins` scales them.
+
+    Attributes:
+        num: Numerator in z of the unit-gain loop.
+        den: Denominator in z.
+        w: Frequency grid [rad/s] (:func:`_frequency_grid`).
+        mag: |C P z^-1| on the grid.
+        phase: Unwrapped phase [rad] on the grid, on the branch that starts near -90 deg.
+        negative_real: Real parts (< 0) of the loop where its phase crosses -180 deg (refined on
+            the exact response, not the grid).
+    """
+
+    num: np.ndarray
+    den: np.ndarray
+    w: np.ndarray
+    mag: np.ndarray
+    phase: np.ndarray
+    negative_real: tuple[float, ...]
+
+    @classmethod
+    def of(cls, drive: DriveParams, control: ControlParams) -> UnitLoop:
+        """The unit-gain loop of ``drive`` under ``control``."""
+        num, den = open_loop(drive, control)
+        w = _frequency_grid(control.dt_s)
+        resp = np.polyval(num, np.exp(1j * w * control.dt_s)) / np.polyval(den, np.exp(1j * w * control.dt_s))
+        phase = np.unwrap(np.angle(resp))
+        # The loop has one integrator: phase starts near -90 deg; shift the unwrap to that branch.
+        phase -= 2.0 * math.pi * np.round((phase[0] + math.pi / 2.0) / (2.0 * math.pi))
+
+        def at(freq: float) -> complex:
+            z = complex(math.cos(freq * control.dt_s), math.sin(freq * control.dt_s))
+            return complex(np.polyval(num, z) / np.polyval(den, z))
+
+        # Every crossing of the negative real axis (the phase may pass -180 deg, -540 deg, ... when
+        # omega_c lies near or beyond Nyquist).
+        crossings = []
+        im_ = resp.imag
+        for j in np.nonzero(np.diff(np.sign(im_)) != 0)[0]:
+            lo, hi = float(w[j]), float(w[j + 1])
+            im_lo = im_[j]
+            for _ in range(50):  # refine the crossing on the exact response, not the grid
+                mid = 0.5 * (lo + hi)
+                im_mid = at(mid).imag
+                if (im_mid > 0.0) == (im_lo > 0.0):
+                    lo, im_lo = mid, im_mid
+                else:
+                    hi = mid
+            re_x = at(0.5 * (lo + hi)).real
+            if re_x < 0.0:
+                crossings.append(re_x)
+        return cls(num, den, w, np.abs(resp), phase, tuple(crossings))
+
+    def margins(self, kp: float) -> Margins:
+        """Gain and phase margins and the closed-loop pole radius at gain ``kp`` [V/rad]."""
+        # In logarithms: kp * re_x may underflow to zero for a loop of tiny gain (a huge inertia).
+        # A zero gain (no gain meets the margins) crosses nothing: infinite margins.
+        crossings = self.negative_real if kp > 0.0 else ()
+        gm_db = min((-20.0 * (math.log10(kp) + math.log10(-re_x)) for re_x in crossings), default=math.inf)
+        # Phase margin: the smallest over every gain crossover.
+        mag, phase, w = kp * self.mag, self.phase, self.w
+        pm_deg, wc = math.inf, 0.0
+        for j in np.nonzero(np.diff(np.sign(mag - 1.0)))[0]:
+            frac = math.log(1.0 / mag[j]) / math.log(mag[j + 1] / mag[j])
+            ph = phase[j] + frac * (phase[j + 1] - phase[j])
+            pm = math.degrees(ph + math.pi)
+            pm = (pm + 180.0) % 360.0 - 180.0  # distance of the crossover phase from -180 deg
+            if pm < pm_deg:
+                pm_deg, wc = pm, float(w[j] * (w[j + 1] / w[j]) ** frac)
+        char = np.polyadd(self.den, kp * self.num)
+        radius = float(np.max(np.abs(np.roots(char))))
+        return Margins(kp, gm_db, pm_deg, wc, radius)
+
+
 def margins(kp: float, drive: DriveParams, control: ControlParams) -> Margins:
     """Compute gain and phase margins and closed-loop pole radius of the discrete no-load loop."""
-    w = _frequency_grid(control.dt_s)
-    resp = loop_response(kp, drive, control, w)
-    mag = np.abs(resp)
-    phase = np.unwrap(np.angle(resp))
-    # The loop has one integrator: phase starts near -90 deg; shift the unwrap to that branch.
-    phase -= 2.0 * math.pi * np.round((phase[0] + math.pi / 2.0) / (2.0 * math.pi))
-    # Gain margin: the smallest over every crossing of the negative real axis (the phase may pass
-    # -180 deg, -540 deg, ... when omega_c lies near or beyond Nyquist).
-    gm_db = math.inf
-    im_ = resp.imag
-    num, den = open_loop(drive, control)
-
-    def at(freq: float) -> complex:
-        z = complex(math.cos(freq * control.dt_s), math.sin(freq * control.dt_s))
-        return complex(kp * np.polyval(num, z) / np.polyval(den, z))
-
-    for j in np.nonzero(np.diff(np.sign(im_)) != 0)[0]:
-        lo, hi = float(w[j]), float(w[j + 1])
-        im_lo = im_[j]
-        for _ in range(50):  # refine the crossing on the exact response, not the grid
-            mid = 0.5 * (lo + hi)
-            im_mid = at(mid).imag
-            if (im_mid > 0.0) == (im_lo > 0.0):
-                lo, im_lo = mid, im_mid
-            else:
-                hi = mid
-        re_x = at(0.5 * (lo + hi)).real
-        if re_x < 0.0:
-            gm_db = min(gm_db, -20.0 * math.log10(-re_x))
-    # Phase margin: the smallest over every gain crossover.
-    pm_deg, wc = math.inf, 0.0
-    for j in np.nonzero(np.diff(np.sign(mag - 1.0)))[0]:
-        frac = math.log(1.0 / mag[j]) / math.log(mag[j + 1] / mag[j])
-        ph = phase[j] + frac * (phase[j + 1] - phase[j])
-        pm = math.degrees(ph + math.pi)
-        pm = (pm + 180.0) % 360.0 - 180.0  # distance of the crossover phase from -180 deg
-        if pm < pm_deg:
-            pm_deg, wc = pm, float(w[j] * (w[j + 1] / w[j]) ** frac)
-    char = np.polyadd(den, kp * num)
-    radius = float(np.max(np.abs(np.roots(char))))
-    return Margins(kp, gm_db, pm_deg, wc, radius)
+    return _unit_loop(drive, control).margins(kp)
 
 
 def max_gain(drive: DriveParams, control: ControlParams) -> float:
     """Largest Kp [V/rad] meeting the required gain and phase margins (and stable)."""
+    loop = _unit_loop(drive, control)
 
     def ok(kp: float) -> bool:
-        m = margins(kp, drive, control)
+        m = loop.margins(kp)
         return (
             m.stable
             and m.gain_margin_db >= control.min_gain_margin_db
@@ -163,6 +202,11 @@ def max_gain(drive: DriveParams, control: ControlParams) -> float:
     return lo
 
 
+# One loop (a discretisation, a frequency response and the refined -180 deg crossings) costs tens
+# of milliseconds; every margin evaluation of the search then only scales it.
+_unit_loop = functools.lru_cache(maxsize=16)(UnitLoop.of)
+
+
 #: ControlParams fields that only choose the gain (eq. 11 and the policy), not the loop it is applied to.
 GAIN_CHOICE_FIELDS = ("Kp_schedule", "Kp", "Kp_xd", "Kp_table_xd", "Kp_table_gain", "stability_policy")
 
@@ -178,9 +222,8 @@ def _loop_key(control: ControlParams) -> ControlParams:
     return dataclasses.replace(without_gain_choice(control), integral_wi=ControlParams().integral_wi)
 
 
-# The margin search (tens of margin evaluations) costs about a second, and one evaluation tens of
-# milliseconds: keyed on the loop alone, a change of the gain schedule (a live `ros2 param set` of
-# control.Kp_xd, a sweep over it) reuses them.
+# Keyed on the loop alone, a change of the gain schedule (a live `ros2 param set` of control.Kp_xd,
+# a sweep over it) reuses the search and the margins.
 _max_gain = functools.lru_cache(maxsize=256)(max_gain)
 _margins = functools.lru_cache(maxsize=1024)(margins)
 

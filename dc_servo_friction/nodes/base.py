@@ -93,6 +93,11 @@ class ServoNode(Node):
         except ConfigError as exc:
             self._pending = None
             return SetParametersResult(successful=False, reason=str(exc))
+        except Exception as exc:  # a check that fails unexpectedly still answers the caller: refused
+            self._pending = None
+            reason = f"the check of the new values failed: {type(exc).__name__}: {exc}"
+            self.get_logger().error(f"parameter set refused: {reason}")
+            return SetParametersResult(successful=False, reason=reason)
         self._pending = new
         return SetParametersResult(successful=True)
 

@@ -389,3 +389,12 @@ def test_decisions_with_the_loop_keyed_caches_equal_a_fresh_search(kp_xd: float)
     assert decision.margins == margins(decision.kp, d, c)
     assert without_gain_choice(c) == without_gain_choice(replace(c, Kp_xd=3.0, Kp_schedule="fixed", Kp=7.0))
     assert without_gain_choice(c) != without_gain_choice(replace(c, T_F=2e-3))
+
+
+def test_a_loop_without_any_allowed_gain_gets_zero_and_infinite_margins() -> None:
+    # A huge inertia: the loop's gain is so small that its -180 deg crossings underflow when scaled.
+    drive = DriveParams(J=1000.0)
+    assert max_gain(drive, ControlParams()) == 0.0
+    m = margins(0.0, drive, ControlParams())
+    assert m.gain_margin_db == math.inf and m.phase_margin_deg == math.inf
+    assert math.isfinite(margins(1.0e-6, drive, ControlParams()).gain_margin_db)
