@@ -2,7 +2,7 @@
 
 Sections: offline tables (benchmarks/bench_offline.py), the paper's figures made by our own tools
 (`dc-servo simulate --out` + `dc-servo analyze --plot`), the ROS system (benchmarks/bench_ros.py) and
-its shutdown under load (benchmarks/bench_stop.py).
+its shutdown under load (benchmarks/bench_stop.py), live parameter sets (benchmarks/bench_params.py).
 Each table is headed by the command that made it, the machine and the date. Takes several minutes.
 """
 
@@ -207,6 +207,18 @@ def stop_section(python: str, rounds: int, rt_priority: int) -> str:
     return "\n".join(lines) + "\n"
 
 
+def params_section(python: str, rt_priority: int) -> str:
+    """Section 7: live parameter sets on the running loop (benchmarks/bench_params.py)."""
+    cmd = ["benchmarks/bench_params.py", "--rt-priority", str(rt_priority)]
+    out = run([python, *cmd], 600).stdout
+    return (
+        "## 7. Live parameter sets\n\n"
+        "`ros2 param set` on the running controller, as a probe's parameter client sees it, and the drive's "
+        "deadline misses while the sets arrive against a quiet phase of equal length (see the benchmark's "
+        "docstring).\n\n" + out
+    )
+
+
 def _table(results: list[dict[str, Any]]) -> str:
     sys.path.insert(0, str(ROOT / "benchmarks"))
     from bench_ros import table
@@ -263,6 +275,7 @@ def main(argv: list[str] | None = None) -> int:
     if not args.skip_ros:
         parts.append(ros_section(python, args.ros_duration, args.repeats, args.rt_priority))
         parts.append(stop_section(python, args.stop_rounds, args.rt_priority))
+        parts.append(params_section(python, args.rt_priority))
     parts.append(f"\n_Total time of `make bench`: {time.perf_counter() - started:.0f} s._\n")
     (ROOT / "BENCHMARKS.md").write_text("\n".join(parts), encoding="utf-8")
     print("[bench] wrote BENCHMARKS.md", file=sys.stderr)

@@ -15,6 +15,7 @@ presliding, the Stribeck regime and full sliding.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
@@ -111,8 +112,21 @@ def sample(params: ReferenceParams, vs: float, dt_s: float) -> Trajectory:
 
 
 def trajectory_of(config: Config) -> Trajectory:
-    """Reference samples of the run of ``config`` (the call the offline engine makes too)."""
-    return sample(config.reference, config.friction.vs, config.control.dt_s)
+    """Reference samples of the run of ``config`` (the call the offline engine makes too).
+
+    The same trajectory object for equal reference, ``friction.vs`` and period (its arrays are
+    never written): a node's runtime parameter set that leaves the reference alone does not
+    sample a long reference again.
+    """
+    return _sampled(config.reference, config.friction.vs, config.control.dt_s)
+
+
+@functools.lru_cache(maxsize=2)
+def _sampled(params: ReferenceParams, vs: float, dt_s: float) -> Trajectory:
+    traj = sample(params, vs, dt_s)
+    for array in (traj.t, traj.position, traj.velocity):
+        array.flags.writeable = False  # shared by every caller of the cache
+    return traj
 
 
 def reference_at(traj: Trajectory, k: int) -> tuple[float, float]:
