@@ -1,8 +1,8 @@
 """`make bench`: write BENCHMARKS.md (and the figures it references) from scratch.
 
 Sections: offline tables (benchmarks/bench_offline.py), the paper's figures made by our own tools
-(`dc-servo simulate --out` + `dc-servo analyze --plot`), the ROS system (benchmarks/bench_ros.py) and
-its shutdown under load (benchmarks/bench_stop.py).
+(`dc-servo simulate --out` + `dc-servo analyze --plot`), the ROS system (benchmarks/bench_ros.py),
+its shutdown under load (benchmarks/bench_stop.py) and an oversized-message flood (benchmarks/bench_flood.py).
 Each table is headed by the command that made it, the machine and the date. Takes several minutes.
 """
 
@@ -207,6 +207,26 @@ def stop_section(python: str, rounds: int, rt_priority: int) -> str:
     return "\n".join(lines) + "\n"
 
 
+def flood_section(python: str) -> str:
+    """Section 6: oversized-message flood (benchmarks/bench_flood.py), the drive and the controller."""
+    out = ROOT / "out" / "bench-flood.json"
+    cmd = ["benchmarks/bench_flood.py"]
+    print(f"[bench] $ {' '.join(cmd)}", file=sys.stderr)
+    proc = subprocess.run([python, *cmd, "--json", rel(out)], cwd=ROOT, capture_output=True, text=True, check=False)
+    lines = [
+        "## 6. Oversized-message flood\n",
+        "Each node alone in real time; its input flooded for 60 s with JointStates whose effort carries 8 MB, "
+        "then 10 s without; resident memory (VmRSS) before, at its peak and after. Bound: at most 50 MiB of "
+        f"growth. `{' '.join(cmd)}`{'' if proc.returncode == 0 else ' (**bound or exit code failed**)'}\n",
+    ]
+    if not out.exists():
+        return "\n".join([*lines, f"failed: {proc.stderr[-300:]!r}"]) + "\n"
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    from bench_flood import table
+
+    return "\n".join([*lines, str(table(json.loads(out.read_text())))]) + "\n"
+
+
 def _table(results: list[dict[str, Any]]) -> str:
     sys.path.insert(0, str(ROOT / "benchmarks"))
     from bench_ros import table
@@ -263,6 +283,7 @@ def main(argv: list[str] | None = None) -> int:
     if not args.skip_ros:
         parts.append(ros_section(python, args.ros_duration, args.repeats, args.rt_priority))
         parts.append(stop_section(python, args.stop_rounds, args.rt_priority))
+        parts.append(flood_section(python))
     parts.append(f"\n_Total time of `make bench`: {time.perf_counter() - started:.0f} s._\n")
     (ROOT / "BENCHMARKS.md").write_text("\n".join(parts), encoding="utf-8")
     print("[bench] wrote BENCHMARKS.md", file=sys.stderr)

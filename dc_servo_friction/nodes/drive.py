@@ -70,7 +70,7 @@ from dc_servo_friction.core.timing import (
     stamp_ns,
 )
 from dc_servo_friction.nodes.base import ServoNode
-from dc_servo_friction.nodes.messages import check_joint_state, data_qos, joint_state, set_stamp, stamp_of
+from dc_servo_friction.nodes.messages import check_joint_state, input_qos, joint_state, set_stamp, stamp_of
 from dc_servo_friction.nodes.peers import missing, publishing_nodes, subscribed_nodes
 from dc_servo_friction.nodes.process import StopFlag, run_node
 
@@ -93,11 +93,10 @@ class DriveNode(ServoNode):
         self.latch = CommandLatch(self.dt_s, self.timing.command_timeout)
         self.sources = SourceGuard()
         self.two_sources = False
-        qos = data_qos()
         self.pub_state = self.data_publisher(JointState, "drive/state")
         self.pub_friction = self.data_publisher(JointState, "drive/friction")
         self.pub_clock = self.create_publisher(Clock, "/clock", 10) if self.lockstep else None
-        self.sub_cmd = self.create_subscription(JointState, "drive/command", self._on_command, qos)
+        self.sub_cmd = self.create_subscription(JointState, "drive/command", self._on_command, input_qos())
         self._state_msg = joint_state()
         self._friction_msg = joint_state()
         self._clock_msg = Clock()

@@ -1,13 +1,21 @@
 """Messages of the nodes: QoS profiles, header stamps and the checks of the contract's JointStates.
 
-* QoS of state and command topics (:func:`data_qos`): reliable, keep-last, depth :data:`QOS_DEPTH`
-  = 1000 (one second at 1 kHz). In lock-step the closed loop never has more than two samples in
-  flight, so nothing is dropped; the depth is for readers that lag (the recorder): a reader may fall
-  a whole second behind before a sample is lost.
+* QoS of the data topics' publishers and of the readers that record them (:func:`data_qos`):
+  reliable, keep-last, depth :data:`QOS_DEPTH` = 1000 (one second at 1 kHz). In lock-step the
+  closed loop never has more than two samples in flight, so nothing is dropped; the depth is for
+  readers that lag (the recorder): a reader may fall a whole second behind before a sample is lost.
 * The followers (model, reference) need only the newest drive sample: they subscribe to
   ``drive/state`` with :func:`newest_qos` (reliable, keep-last 1). Whatever they did not take is
   replaced by the next sample, so a follower that falls behind skips to the present instead of
   working through a backlog.
+* The loop's own inputs, ``drive/command`` at the drive and ``drive/state`` at the controller, are
+  read with :func:`input_qos` (reliable, keep-last :data:`INPUT_DEPTH`). Each slot of a reader's
+  history keeps the memory of the largest sample it ever held (rmw_fastrtps gives readers
+  preallocated-with-realloc history memory, never shrunk), and fragments of a large sample occupy a
+  slot while they arrive, so the depth bounds what a flood of oversized messages can pin: about
+  (depth + 1) x the message size. The loop needs no more: in lock-step two samples are in flight, in
+  real time only the newest command and the newest state are worth answering; an older one is
+  replaced by the next instead of waiting in a backlog.
 """
 
 from __future__ import annotations
@@ -24,6 +32,8 @@ from dc_servo_friction.core.timing import NS_PER_S
 
 #: Depth of the reliable keep-last history of every data topic (see the module docstring).
 QOS_DEPTH = 1000
+#: Depth of the reliable keep-last history of the loop's own inputs (see the module docstring).
+INPUT_DEPTH = 2
 
 
 def _reliable(depth: int) -> QoSProfile:
@@ -38,6 +48,11 @@ def _reliable(depth: int) -> QoSProfile:
 def data_qos() -> QoSProfile:
     """QoS of state and command topics: reliable, volatile, keep-last :data:`QOS_DEPTH`."""
     return _reliable(QOS_DEPTH)
+
+
+def input_qos() -> QoSProfile:
+    """QoS of the loop's inputs (the drive's commands, the controller's states): reliable, keep-last INPUT_DEPTH."""
+    return _reliable(INPUT_DEPTH)
 
 
 def newest_qos() -> QoSProfile:

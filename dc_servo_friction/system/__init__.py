@@ -9,6 +9,7 @@
   lines, real-time priorities); :mod:`~dc_servo_friction.system.process`: the child processes;
   :mod:`~dc_servo_friction.system.stop`: stopping them one at a time.
 * :mod:`~dc_servo_friction.system.pytest_plugin`: pytest fixtures ``servo_system`` and ``servo_probe``.
+* :mod:`~dc_servo_friction.system.flood`: a flood of oversized JointStates from a probe, and a process's RSS.
 
 Importing this package does not import rclpy; a :class:`Probe` does when it is created. See
 docs/examples/README.md and docs/examples/test_servo_system.py.

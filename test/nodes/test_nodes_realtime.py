@@ -217,14 +217,17 @@ def test_a_second_publisher_and_bad_commands_on_drive_command_are_detected(tmp_p
             m.header.stamp.sec, m.header.stamp.nanosec = divmod(stamp, 1_000_000_000)
             return m
 
-        before = max(int(d["rejected_messages"]) for d in probe.diagnostics_of("drive"))
-        for m in (bad([math.nan]), bad([math.inf]), bad([1.0], name="other"), bad([1.0, 2.0]), bad([1.0], ahead_s=5)):
+        def rejected() -> int:
+            return max(int(d["rejected_messages"]) for d in probe.diagnostics_of("drive"))
+
+        before = rejected()
+        bads = (bad([math.nan]), bad([math.inf]), bad([1.0], name="other"), bad([1.0, 2.0]), bad([1.0], ahead_s=5))
+        for i, m in enumerate(bads, start=1):
+            # One at a time: the drive reads the newest nodes.messages.INPUT_DEPTH commands, so a burst
+            # of them could be replaced unread by the next ones.
             pub.publish(m)
-        probe.wait_for(
-            lambda: max(int(d["rejected_messages"]) for d in probe.diagnostics_of("drive")) >= before + 5,
-            20.0,
-            "the drive to count 5 rejected commands",
-        )
+            probe.wait_for(lambda i=i: rejected() >= before + i, 20.0, f"the drive to count {i} rejected commands")
+        probe.wait_for(lambda: rejected() >= before + 5, 20.0, "the drive to count 5 rejected commands")
         last = probe.diagnostics_of("drive")[-1]
         assert last.get("drive/command: non-finite", "0") != "0", last
         assert math.isfinite(float(last["applied_voltage_v"]))
