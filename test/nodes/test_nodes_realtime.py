@@ -25,6 +25,7 @@ from __future__ import annotations
 import itertools
 import math
 import re
+import time
 from collections.abc import Iterator, Mapping
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -217,16 +218,29 @@ def test_a_second_publisher_and_bad_commands_on_drive_command_are_detected(tmp_p
             m.header.stamp.sec, m.header.stamp.nanosec = divmod(stamp, 1_000_000_000)
             return m
 
-        def rejected() -> int:
-            return max(int(d["rejected_messages"]) for d in probe.diagnostics_of("drive"))
+        def rejected(key: str = "rejected_messages") -> int:
+            return max(int(d.get(key, "0")) for d in probe.diagnostics_of("drive"))
 
         before = rejected()
-        bads = (bad([math.nan]), bad([math.inf]), bad([1.0], name="other"), bad([1.0, 2.0]), bad([1.0], ahead_s=5))
-        for i, m in enumerate(bads, start=1):
-            # One at a time: the drive reads the newest nodes.messages.INPUT_DEPTH commands, so a burst
-            # of them could be replaced unread by the next ones.
-            pub.publish(m)
-            probe.wait_for(lambda i=i: rejected() >= before + i, 20.0, f"the drive to count {i} rejected commands")
+        bads = (
+            (bad([math.nan]), "non-finite"),
+            (bad([math.inf]), "non-finite"),
+            (bad([1.0], name="other"), "name"),
+            (bad([1.0, 2.0]), "length"),
+            (bad([1.0], ahead_s=5), "future"),
+        )
+        for m, reason in bads:
+            # One at a time, offered again until counted: the drive reads only the newest
+            # nodes.messages.INPUT_DEPTH commands, so the controller's may replace one unread.
+            key = f"drive/command: {reason}"
+            want = rejected(key) + 1
+            end = time.monotonic() + 20.0
+            while rejected(key) < want:
+                assert time.monotonic() < end, f"the drive did not count {key}"
+                pub.publish(m)
+                retry = time.monotonic() + 2.0
+                while rejected(key) < want and time.monotonic() < retry:
+                    probe.spin_for(0.05)
         probe.wait_for(lambda: rejected() >= before + 5, 20.0, "the drive to count 5 rejected commands")
         last = probe.diagnostics_of("drive")[-1]
         assert last.get("drive/command: non-finite", "0") != "0", last
