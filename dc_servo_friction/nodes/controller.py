@@ -52,7 +52,7 @@ from dc_servo_friction.core.schedule import GainDecision, without_gain_choice
 from dc_servo_friction.core.schema import ConfigError
 from dc_servo_friction.core.timing import NS_PER_S, Gate, StampGate, sample_of
 from dc_servo_friction.nodes.base import ServoNode
-from dc_servo_friction.nodes.messages import check_joint_state, data_qos, input_qos, joint_state, set_stamp, stamp_of
+from dc_servo_friction.nodes.messages import check_joint_state, data_qos, joint_state, set_stamp, stamp_of
 from dc_servo_friction.nodes.process import StopFlag, run_node, spin_batch
 
 #: Lock-step: how long [s] a fresh controller waits for sample 0 before it answers a later first sample.
@@ -298,7 +298,7 @@ class ControllerNode(ServoNode):
             executor.spin_once(timeout_sec=0.05)
         if stop:
             return 0
-        self.sub_state = self.create_subscription(JointState, "drive/state", self._on_state, input_qos())
+        self.sub_state = self.create_subscription(JointState, "drive/state", self._on_state, self.qos)
         while not stop:
             spin_batch(executor, 0.01)  # the callbacks of 10 ms in one call; the checks below every 10 ms
             now = time.monotonic_ns()

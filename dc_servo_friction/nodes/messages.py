@@ -8,7 +8,7 @@
   ``drive/state`` with :func:`newest_qos` (reliable, keep-last 1). Whatever they did not take is
   replaced by the next sample, so a follower that falls behind skips to the present instead of
   working through a backlog.
-* The loop's own inputs, ``drive/command`` at the drive and ``drive/state`` at the controller, are
+* The drive's input ``drive/command`` is
   read with :func:`input_qos` (reliable, keep-last :data:`INPUT_DEPTH`). Each slot of a reader's
   history keeps the memory of the largest sample it ever held (rmw_fastrtps gives readers
   preallocated-with-realloc history memory, never shrunk), and fragments of a large sample occupy a
@@ -51,7 +51,7 @@ def data_qos() -> QoSProfile:
 
 
 def input_qos() -> QoSProfile:
-    """QoS of the loop's inputs (the drive's commands, the controller's states): reliable, keep-last INPUT_DEPTH."""
+    """QoS of the drive's drive/command subscription: reliable, keep-last INPUT_DEPTH."""
     return _reliable(INPUT_DEPTH)
 
 
