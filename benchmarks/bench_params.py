@@ -4,16 +4,18 @@
     .venv/bin/python benchmarks/bench_params.py --sets 4 --rt-priority 0 --json out/bench-params.json
 
 The drive and the controller run in real time at ``--rate`` (drive and controller under SCHED_FIFO
-``--rt-priority`` if permitted). A probe then measures two phases of equal length on the same pair:
-``--phase-s`` seconds of quiet, then ``--sets`` calls of ``set_parameters`` on ``/controller`` per
-key, evenly spread over the next ``--phase-s`` seconds, alternating two values of each key:
+``--rt-priority`` if permitted). A probe then alternates ``--sets`` quiet windows and ``--sets`` set
+windows of ``--phase-s / --sets`` seconds each on the same pair (so the machine's noise hits both
+alike); in each set window it calls ``set_parameters`` on ``/controller`` once per key, alternating
+two values of each key:
 
 * ``control.Kp_xd`` (the gain schedule: the loop's margins are cached, only the gain changes);
 * ``control.T_F`` (the filter: a new loop, whose margins are searched again).
 
-Reported per key: the reply time seen by the caller (median and max, ms); per phase: the drive's
-deadline misses (the ``deadline_misses`` counter of its ``/diagnostics`` status, read at the phase
-ends). Every process runs with ros_env(force_localhost=True) in a domain of its own.
+Reported per key: the reply time seen by the caller (median and max, ms); per kind of window, summed:
+the drive's deadline misses (the ``deadline_misses`` counter of its ``/diagnostics`` status, read at
+the first status after each window's start and end). Every process runs with
+ros_env(force_localhost=True) in a domain of its own.
 """
 
 from __future__ import annotations
@@ -75,36 +77,36 @@ def run(args: argparse.Namespace, tmp: Path) -> dict[str, Any]:
         probe.wait_for(lambda: DRIVE_STARTED.encode() in logs["drive"].read_bytes(), 60.0, "the drive's loop")
         probe.spin_for(args.settle_s)
 
-        def misses_after(seconds: float) -> int:
-            """Deadline misses of the drive over the next ``seconds`` (two fresh diagnostics periods apart)."""
-            n0 = len(diagnostics)
-            probe.wait_for(lambda: len(diagnostics) > n0, 5.0, "a diagnostics status")
-            before = drive_counter(diagnostics, "deadline_misses") or 0
-            probe.spin_for(seconds)
-            n1 = len(diagnostics)
-            probe.wait_for(lambda: len(diagnostics) > n1, 5.0, "a diagnostics status")
-            return (drive_counter(diagnostics, "deadline_misses") or 0) - before
+        def fresh_count() -> int:
+            """The drive's deadline misses in the next diagnostics status."""
+            n = len(diagnostics)
+            probe.wait_for(lambda: len(diagnostics) > n, 5.0, "a diagnostics status")
+            return drive_counter(diagnostics, "deadline_misses") or 0
 
-        quiet = misses_after(args.phase_s)
+        def set_once(key: str, value: float) -> None:
+            sent = time.monotonic()
+            future = client.set_parameters([Parameter(key, value=value)])  # type: ignore[no-untyped-call]
+            probe.wait_for(future.done, 30.0, f"the reply to a set of {key}")
+            replies[key].append((time.monotonic() - sent) * 1e3)
+            result: Any = future.result()  # type: ignore[no-untyped-call]
+            if not result.results[0].successful:
+                msg = f"{key} refused: {result.results[0].reason}"
+                raise RuntimeError(msg)
+
         replies: dict[str, list[float]] = {key: [] for key in KEYS}
-        n0 = len(diagnostics)
-        probe.wait_for(lambda: len(diagnostics) > n0, 5.0, "a diagnostics status")
-        before = drive_counter(diagnostics, "deadline_misses") or 0
-        gap = args.phase_s / (args.sets * len(KEYS))
-        for i in range(args.sets):
+        quiet = during = 0
+        window = args.phase_s / args.sets
+        for i in range(args.sets):  # quiet and set windows alternate: the machine's noise hits both alike
+            c0 = fresh_count()
+            probe.spin_for(window)
+            c1 = fresh_count()
+            quiet += c1 - c0
+            end = time.monotonic() + window
             for key, values in KEYS.items():
-                sent = time.monotonic()
-                future = client.set_parameters([Parameter(key, value=values[i % 2])])  # type: ignore[no-untyped-call]
-                probe.wait_for(future.done, 30.0, f"the reply to a set of {key}")
-                replies[key].append((time.monotonic() - sent) * 1e3)
-                result: Any = future.result()  # type: ignore[no-untyped-call]
-                if not result.results[0].successful:
-                    msg = f"{key} refused: {result.results[0].reason}"
-                    raise RuntimeError(msg)
-                probe.spin_for(max(0.0, gap - (time.monotonic() - sent)))
-        n1 = len(diagnostics)
-        probe.wait_for(lambda: len(diagnostics) > n1, 5.0, "a diagnostics status")
-        during = (drive_counter(diagnostics, "deadline_misses") or 0) - before
+                set_once(key, values[i % 2])
+                probe.spin_for(max(0.0, min(window / len(KEYS), end - time.monotonic())))
+            probe.spin_for(max(0.0, end - time.monotonic()))
+            during += fresh_count() - c1
     finally:
         for p in procs.values():
             if p.poll() is None:
@@ -132,15 +134,16 @@ def table(result: dict[str, Any], command: str) -> str:
     lines = [
         "| phase | key | sets | reply median / max [ms] | drive deadline misses |",
         "|---|---|---|---|---|",
-        f"| quiet, {result['phase_s']:g} s | - | 0 | - | {result['deadline_misses_quiet']} |",
+        f"| quiet, {result['sets_per_key']} windows, {result['phase_s']:g} s | - | 0 | - | "
+        f"{result['deadline_misses_quiet']} |",
     ]
     for key, r in result["reply_ms"].items():
         lines.append(
-            f"| sets, {result['phase_s']:g} s | `{key}` | {result['sets_per_key']} | "
+            f"| sets, {result['sets_per_key']} windows, {result['phase_s']:g} s | `{key}` | {result['sets_per_key']} | "
             f"{r['median']:.1f} / {r['max']:.1f} | |"
         )
     lines.append(
-        f"| sets, {result['phase_s']:g} s | both | {2 * result['sets_per_key']} | | "
+        f"| sets, {result['sets_per_key']} windows, {result['phase_s']:g} s | both | {2 * result['sets_per_key']} | | "
         f"{result['deadline_misses_during_sets']} |"
     )
     return f"`{command}` at {result['rate_hz']:g} Hz:\n\n" + "\n".join(lines) + "\n"
@@ -150,8 +153,8 @@ def main() -> int:
     """Run once; print the table (and JSON with --json)."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--rate", type=float, default=1000.0, help="loop rate [Hz]")
-    parser.add_argument("--sets", type=int, default=10, help="sets per key")
-    parser.add_argument("--phase-s", type=float, default=10.0, help="length of each phase [s]")
+    parser.add_argument("--sets", type=int, default=10, help="set windows (one set per key in each), as many quiet")
+    parser.add_argument("--phase-s", type=float, default=20.0, help="total length of each kind of window [s]")
     parser.add_argument("--settle-s", type=float, default=2.0, help="running time before the phases [s]")
     parser.add_argument("--rt-priority", type=int, default=20, help="SCHED_FIFO priority (0: none)")
     parser.add_argument("--json", type=Path, help="write the measurements here")

@@ -235,8 +235,8 @@ def params_section(python: str, rt_priority: int) -> str:
     return (
         "## 7. Live parameter sets\n\n"
         "`ros2 param set` on the running controller, as a probe's parameter client sees it, and the drive's "
-        "deadline misses while the sets arrive against a quiet phase of equal length (see the benchmark's "
-        "docstring).\n\n" + out
+        "deadline misses in the windows with sets against as many quiet windows between them (see the "
+        "benchmark's docstring).\n\n" + out
     )
 
 
