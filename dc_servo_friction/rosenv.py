@@ -93,6 +93,7 @@ def loopback_profile_applies(env: Mapping[str, str]) -> bool:
     """True if ``env`` asks for loopback discovery and nothing else of the network, on Fast DDS."""
     return (
         env.get(RANGE_ENV) == "LOCALHOST"
+        and LOOPBACK_PROFILE.is_file()  # without it the system default would be multicast everywhere
         and LOOPBACK_MARK not in env
         and not any(env.get(name) for name in _USER_NETWORK_VARS)
         and env.get("RMW_IMPLEMENTATION", "") in _FASTDDS_RMWS

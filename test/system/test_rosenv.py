@@ -95,3 +95,10 @@ def test_a_process_that_is_not_ours_keeps_the_rmws_loopback(loopback_only: pytes
     apply_network_defaults()
     assert os.environ[RANGE] == "LOCALHOST"
     assert PROFILE_ENV not in os.environ
+
+
+def test_without_the_profile_file_the_rmws_loopback_stays(loopback_only: pytest.MonkeyPatch, tmp_path: Path) -> None:
+    loopback_only.setattr(rosenv, "LOOPBACK_PROFILE", tmp_path / "missing.xml")  # an install without it
+    apply_network_defaults()
+    assert os.environ[RANGE] == "LOCALHOST"
+    assert PROFILE_ENV not in os.environ
