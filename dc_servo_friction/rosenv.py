@@ -50,8 +50,8 @@ def claim_process() -> None:
 
     Entry points call it (a node executable, `dc-servo` as a command). Fast DDS reads its profile
     file once per process, at the first participant; a process that already had one (a test, a
-    script that runs our code in its own process) would get the system default without the
-    profile, i.e. multicast on every interface. So :func:`apply_network_defaults` loads the profile
+    user's script that runs our code among its own participants) would get the system default
+    without the profile, i.e. multicast on every interface. So :func:`apply_network_defaults` loads the profile
     only in a claimed process.
     """
     _own_process[0] = True

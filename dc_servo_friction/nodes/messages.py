@@ -14,8 +14,8 @@
   preallocated-with-realloc history memory, never shrunk), and fragments of a large sample occupy a
   slot while they arrive, so the depth bounds what a flood of oversized messages can pin: about
   (depth + 1) x the message size. The loop needs no more: in lock-step two samples are in flight, in
-  real time only the newest command and the newest state are worth answering; an older one is
-  replaced by the next instead of waiting in a backlog.
+  real time only the newest command is worth applying; an older one is replaced by the next
+  instead of waiting in a backlog.
 """
 
 from __future__ import annotations
