@@ -89,13 +89,6 @@ def _frequency_grid(dt_s: float) -> np.ndarray:
     )
 
 
-def loop_response(kp: float, drive: DriveParams, control: ControlParams, w: np.ndarray) -> np.ndarray:
-    """Return the complex loop response Kp C P z^-1 at frequencies w [rad/s]."""
-    num, den = open_loop(drive, control)
-    z = np.exp(1j * w * control.dt_s)
-    return kp * np.polyval(num, z) / np.polyval(den, z)
-
-
 @dataclass(frozen=True)
 class UnitLoop:
     """The discrete no-load loop C P z^-1 at unit gain: what every gain's margins are read from.
@@ -125,7 +118,8 @@ class UnitLoop:
         """The unit-gain loop of ``drive`` under ``control``."""
         num, den = open_loop(drive, control)
         w = _frequency_grid(control.dt_s)
-        resp = np.polyval(num, np.exp(1j * w * control.dt_s)) / np.polyval(den, np.exp(1j * w * control.dt_s))
+        z = np.exp(1j * w * control.dt_s)
+        resp = np.polyval(num, z) / np.polyval(den, z)
         phase = np.unwrap(np.angle(resp))
         # The loop has one integrator: phase starts near -90 deg; shift the unwrap to that branch.
         phase -= 2.0 * math.pi * np.round((phase[0] + math.pi / 2.0) / (2.0 * math.pi))
