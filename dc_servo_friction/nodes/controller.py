@@ -52,7 +52,7 @@ from dc_servo_friction.core.schedule import GainDecision, without_gain_choice
 from dc_servo_friction.core.schema import ConfigError
 from dc_servo_friction.core.timing import NS_PER_S, Gate, StampGate, sample_of
 from dc_servo_friction.nodes.base import ServoNode
-from dc_servo_friction.nodes.messages import check_joint_state, data_qos, joint_state, set_stamp, stamp_of, state_qos
+from dc_servo_friction.nodes.messages import check_joint_state, joint_state, set_stamp, stamp_of, state_qos
 from dc_servo_friction.nodes.process import StopFlag, run_node, spin_batch
 
 #: Lock-step: how long [s] a fresh controller waits for sample 0 before it answers a later first sample.
@@ -128,7 +128,7 @@ class ControllerNode(ServoNode):
         self._model_timeout_ns = int(self.timing.model_timeout * NS_PER_S)
         self._command_timeout_s = float(self.timing.command_timeout)
         if self.uses_model and self.sub_model is None:
-            self.sub_model = self.subscribe_joint_states("model/state", self._on_model, data_qos())
+            self.sub_model = self.subscribe_joint_states("model/state", self._on_model, state_qos())
         return not keep
 
     def check_values(self, values: Any) -> None:

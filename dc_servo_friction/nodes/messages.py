@@ -9,16 +9,14 @@
   replaced by the next sample, so a follower that falls behind skips to the present instead of
   working through a backlog.
 * The loop's own inputs are read shallow: the drive's ``drive/command`` with :func:`input_qos`
-  (keep-last :data:`INPUT_DEPTH`), the controller's ``drive/state`` with :func:`state_qos`
-  (keep-last :data:`STATE_DEPTH`). A reader holds each sample of its history, and each sample whose
-  fragments are arriving, whole in memory, so what a flood of oversized messages holds at once
-  grows with the depth (measured in docs/faults.md, "Oversized messages"). The loop needs no more:
-  in lock-step two samples are in flight; in real time the drive applies only the newest command,
-  and the controller rides out a stall of STATE_DEPTH periods without losing a sample it must
-  answer. The controller's ``model/state`` stays deep (:func:`data_qos`): the model publishes up to
-  ``timing.model_lead`` + 1 samples at once, ahead of the drive.
-* Every JointState is taken serialized and rejected by its length (:data:`MAX_JOINT_STATE_BYTES`)
-  before it becomes Python objects
+  (keep-last :data:`INPUT_DEPTH`), the controller's ``drive/state`` and ``model/state`` with
+  :func:`state_qos` (keep-last :data:`STATE_DEPTH`). A reader holds each sample of its history, and
+  each sample whose fragments are arriving, whole in memory, so the depth bounds what a flood of
+  oversized messages holds at once: about (depth / 2 + 2) x the message size, measured. The loop
+  needs no more: in lock-step two samples are in flight; in real time the drive applies only the
+  newest command, and the controller rides out a stall of STATE_DEPTH periods without losing a sample
+  it must answer. Every JointState is taken serialized and rejected by its length
+  (:data:`MAX_JOINT_STATE_BYTES`) before it becomes Python objects
   (:meth:`~dc_servo_friction.nodes.base.ServoNode.subscribe_joint_states`). Memory freed after a
   flood returns to the system where the node's Fast DDS profile applies (docs/faults.md).
 """
@@ -39,7 +37,7 @@ from dc_servo_friction.core.timing import NS_PER_S
 QOS_DEPTH = 1000
 #: Depth of the reliable keep-last history of the drive's drive/command (see the module docstring).
 INPUT_DEPTH = 2
-#: Depth of the reliable keep-last history of the controller's drive/state (see the module docstring).
+#: Depth of the reliable keep-last history of the controller's drive/state and model/state (see the module docstring).
 STATE_DEPTH = 4
 #: Longest serialized JointState a node deserializes [bytes]. A message of the contract (one joint,
 #: at most two entries per field) takes under 200 bytes plus its frame_id; a longer one is rejected
@@ -67,7 +65,7 @@ def input_qos() -> QoSProfile:
 
 
 def state_qos() -> QoSProfile:
-    """QoS of the controller's drive/state subscription: reliable, keep-last STATE_DEPTH."""
+    """QoS of the controller's drive/state and model/state subscriptions: reliable, keep-last STATE_DEPTH."""
     return _reliable(STATE_DEPTH)
 
 
