@@ -80,7 +80,7 @@ def run_system(  # noqa: PLR0917 - the benchmark's few knobs
     per_node: dict[str, dict[str, Any]] = {"drive": drive}
     if recorder:
         per_node["recorder"] = {"recorder.output": str(tmp / f"bag-{mode}"), "recorder.storage": "mcap"}
-    if mode == "realtime":  # lock-step with priority would only outrun the recorder (README, "Performance")
+    if mode == "realtime":  # lock-step with priority would only outrun the recorder (docs/timing.md)
         add_rt_priority(per_node, rt_priority)
     params = tmp / f"params-{mode}.yaml"
     params.write_text(yaml.safe_dump(params_document(values, per_node), sort_keys=False))

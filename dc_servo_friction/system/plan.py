@@ -64,7 +64,7 @@ def add_rt_priority(per_node: dict[str, dict[str, Any]], priority: int) -> None:
     of them the kernel's real-time throttling (95 % of each second) pauses the whole loop. The drive and
     the controller (about 1.05 cores) and the recorder (about 0.35, and it must keep up or the reliable
     keep-last history overwrites what it has not taken) stay below that; the model and the reference, which
-    catch up on their own, keep ordinary scheduling (README, "Performance").
+    catch up on their own, keep ordinary scheduling (docs/timing.md).
     """
     if priority > 0:
         for n in CRITICAL_NODES:

@@ -101,7 +101,7 @@ def test_no_mode_diverges_at_any_scale(mode: str, amplitude: float) -> None:
         ("model_following", "command", 1.0e-9),
         # The observer differentiates sampled velocity with Tustin Q filters, which is not the exact inverse
         # of the ZOH-sampled drive: without friction it leaves a small residual u_comp (measured here:
-        # 1.9e-4 V and 4.3e-6 rad for `command`, 1.9e-5 V and 3.7e-7 rad for `measured`; README, "Tests").
+        # 1.9e-4 V and 4.3e-6 rad for `command`, 1.9e-5 V and 3.7e-7 rad for `measured`).
         ("inverse_model", "command", 1.0e-5),
         ("inverse_model", "measured", 1.0e-6),
     ],

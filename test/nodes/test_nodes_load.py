@@ -7,7 +7,7 @@ shutdown report accounts for every tick (in time + late + safe + start + blocked
 deadline misses equal late + safe ticks, so misses are counted rather than lost; the drive's state stays
 finite and within its own limits (|i_A| <= current limit, |omega| <= the no-load speed at the voltage
 limit, |u_A| <= voltage limit). Tracking is not asserted: with ordinary scheduling and a hog, 10-50 % of
-commands arrive in time here and the loop can swing to ~0.7 rad (README, "Performance"); the in-time
+commands arrive in time here and the loop can swing to ~0.7 rad (docs/timing.md, "Under a CPU hog"); the in-time
 fraction is a benchmark figure (benchmarks/run_all.py).
 """
 
@@ -83,6 +83,6 @@ def test_realtime_loop_survives_a_cpu_hog(tmp_path: Path) -> None:
     assert abs(float(report["applied_voltage_v"])) <= VOLTAGE_LIMIT_V
     theta_max = max(abs(s[0]) for s in samples)
     in_time = ticks.get("ticks_in_time", 0) / max(1, int(report["samples"]))
-    # Not asserted (a finding, README "Performance"): with this few commands in time the held stale
+    # Not asserted (a finding, docs/timing.md): with this few commands in time the held stale
     # commands act as extra delay and the loop can swing far past the reference amplitude.
     print(f"under a CPU hog: {in_time:.0%} of commands in time, max |theta| = {theta_max:.3g} rad")
