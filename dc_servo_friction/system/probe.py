@@ -43,7 +43,10 @@ class Probe:
         DDS stays on loopback (``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``) unless that variable is
         already set. A probe shares its process with others, so it keeps the rmw's own loopback
         participant (:func:`~dc_servo_friction.rosenv.claim_process`).
-        SCHED_FIFO applies to every thread of this process, if permitted (else ignored).
+        SCHED_FIFO applies to every thread of this process, if permitted (else ignored). It is
+        reset on fork: the node processes that a test starts once the probe exists run with their
+        own scheduling, not at the probe's priority (a lock-step loop inheriting it would keep both
+        cores busy at the probe's own priority and starve the test).
         """
         import rclpy
         from rclpy.context import Context
@@ -168,7 +171,9 @@ class Probe:
 
 
 def _set_scheduler(policy: int, priority: int) -> bool:
-    """Set the policy of every thread of this process; False without the permission."""
+    """Set the policy of every thread of this process, not inherited by children; False without the permission."""
+    if policy != os.SCHED_OTHER:
+        policy |= os.SCHED_RESET_ON_FORK
     try:
         for tid in os.listdir("/proc/self/task"):
             os.sched_setscheduler(int(tid), policy, os.sched_param(priority))
