@@ -6,6 +6,11 @@
   no multicast, unicast announcements to 127.0.0.1 for up to 32 participants), so it meets every
   LOCALHOST participant of the machine, but its UDP transport is whitelisted to 127.0.0.1: rmw_fastrtps's
   own LOCALHOST transport has no whitelist and binds 0.0.0.0 and an output socket on every interface.
+
+  Loaded with RMW_FASTRTPS_USE_QOS_FROM_XML=1, so the endpoint defaults below are those the rmw would
+  otherwise force (synchronous publishing, no data sharing, history memory that grows with the largest
+  sample; the same for discovery), with one difference: a reader allocates each sample's memory while it
+  holds it and frees it after (DYNAMIC), so a flood of oversized messages pins nothing once it is over.
 -->
 <dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <profiles>
@@ -26,6 +31,8 @@
     <participant profile_name="dc_servo_loopback" is_default_profile="true">
       <rtps>
         <builtin>
+          <readerHistoryMemoryPolicy>PREALLOCATED_WITH_REALLOC</readerHistoryMemoryPolicy>
+          <writerHistoryMemoryPolicy>PREALLOCATED_WITH_REALLOC</writerHistoryMemoryPolicy>
           <metatrafficUnicastLocatorList>
             <locator><udpv4/></locator>
           </metatrafficUnicastLocatorList>
@@ -40,5 +47,18 @@
         <useBuiltinTransports>false</useBuiltinTransports>
       </rtps>
     </participant>
+    <data_writer profile_name="dc_servo_writer" is_default_profile="true">
+      <qos>
+        <publishMode><kind>SYNCHRONOUS</kind></publishMode>
+        <data_sharing><kind>OFF</kind></data_sharing>
+      </qos>
+      <historyMemoryPolicy>PREALLOCATED_WITH_REALLOC</historyMemoryPolicy>
+    </data_writer>
+    <data_reader profile_name="dc_servo_reader" is_default_profile="true">
+      <qos>
+        <data_sharing><kind>OFF</kind></data_sharing>
+      </qos>
+      <historyMemoryPolicy>DYNAMIC</historyMemoryPolicy>
+    </data_reader>
   </profiles>
 </dds>

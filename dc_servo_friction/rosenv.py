@@ -10,6 +10,12 @@ cannot change that (the rmw adds its own transport). So where the loopback range
 system default and loads :data:`LOOPBACK_PROFILE`: the same participant, whitelisted to 127.0.0.1
 (:func:`apply_network_defaults`, in processes that :func:`claim_process`). :func:`user_env` gives
 the environment back as the user set it, for the processes it starts.
+
+The profile also sets the endpoints' QoS that rmw_fastrtps would otherwise force
+(:data:`QOS_FROM_XML_ENV`): the same, except that readers allocate each sample's memory while they
+hold it and free it after (Fast DDS's DYNAMIC history memory), instead of keeping every history
+slot at the size of the largest sample it ever held. So a flood of oversized messages leaves no
+lasting memory behind (docs/faults.md).
 """
 
 from __future__ import annotations
@@ -35,12 +41,21 @@ RANGE_ENV = "ROS_AUTOMATIC_DISCOVERY_RANGE"
 LOOPBACK_PROFILE = Path(__file__).with_name("fastdds_loopback.xml")
 #: The variable Fast DDS 2.x reads its default profile file from.
 PROFILE_ENV = "FASTRTPS_DEFAULT_PROFILES_FILE"
+#: Set to 1, rmw_fastrtps takes the endpoints' QoS from the profile instead of forcing its own.
+QOS_FROM_XML_ENV = "RMW_FASTRTPS_USE_QOS_FROM_XML"
 #: Set (to the user's range) where :func:`apply_network_defaults` replaced the rmw's loopback range
 #: with :data:`LOOPBACK_PROFILE`.
 LOOPBACK_MARK = "DC_SERVO_LOOPBACK_PROFILE"
 #: Variables that mean the user configured discovery or Fast DDS beyond the range: then the rmw's
 #: own loopback participant is used as it is.
-_USER_NETWORK_VARS = ("ROS_STATIC_PEERS", "ROS_LOCALHOST_ONLY", PROFILE_ENV, "FASTDDS_DEFAULT_PROFILES_FILE")
+_USER_NETWORK_VARS = (
+    "ROS_STATIC_PEERS",
+    "ROS_LOCALHOST_ONLY",
+    PROFILE_ENV,
+    "FASTDDS_DEFAULT_PROFILES_FILE",
+    QOS_FROM_XML_ENV,
+    "RMW_FASTRTPS_PUBLICATION_MODE",  # ignored where the QoS come from the profile
+)
 _FASTDDS_RMWS = ("", "rmw_fastrtps_cpp", "rmw_fastrtps_dynamic_cpp")
 _own_process = [False]
 
@@ -87,6 +102,7 @@ def apply_network_defaults() -> None:
         os.environ[LOOPBACK_MARK] = os.environ[RANGE_ENV]
         os.environ[RANGE_ENV] = "SYSTEM_DEFAULT"
         os.environ[PROFILE_ENV] = str(LOOPBACK_PROFILE)
+        os.environ[QOS_FROM_XML_ENV] = "1"
 
 
 def loopback_profile_applies(env: Mapping[str, str]) -> bool:
@@ -106,6 +122,7 @@ def user_env(env: MutableMapping[str, str]) -> MutableMapping[str, str]:
     if asked is not None:
         env[RANGE_ENV] = asked
         env.pop(PROFILE_ENV, None)
+        env.pop(QOS_FROM_XML_ENV, None)
     return env
 
 

@@ -10,20 +10,23 @@ from __future__ import annotations
 import json
 import signal
 import time
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from typing import TYPE_CHECKING, Any
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.qos import QoSProfile
+from rclpy.serialization import deserialize_message
+from rclpy.subscription import Subscription
 from sensor_msgs.msg import JointState
 
 from dc_servo_friction.contract import DRIVE_STATE_LONGEST, JOINT_STATE_FIELDS, timing_report_line, topic_path
 from dc_servo_friction.core.params import Config
 from dc_servo_friction.core.schema import SPECS, ConfigError, Value, keys_for_node
 from dc_servo_friction.core.timing import NS_PER_S, Gate, StampGate, Stats, TimingParams
-from dc_servo_friction.nodes.messages import check_joint_state, data_qos, stamp_of
+from dc_servo_friction.nodes.messages import MAX_JOINT_STATE_BYTES, check_joint_state, data_qos, stamp_of
 from dc_servo_friction.nodes.parameters import changed_values, descriptor, start_values
 from dc_servo_friction.nodes.peers import subscribed_nodes
 from dc_servo_friction.nodes.twins import INSTANCE_KEY, LISTEN_S, TwinWatch
@@ -197,6 +200,24 @@ class ServoNode(Node):
 
     def on_duplicate(self, stamp: int) -> None:
         """A drive/state sample stamped ``stamp`` [ns] arrived again (subclasses may answer it again)."""
+
+    def subscribe_joint_states(
+        self, topic: str, callback: Callable[[JointState], None], qos: QoSProfile
+    ) -> Subscription:
+        """Subscribe to JointStates on ``topic``, rejecting an oversized one by its serialized length.
+
+        The subscription takes the serialized bytes; one longer than :data:`MAX_JOINT_STATE_BYTES` is
+        rejected as ``length`` without being deserialized (an 8 MB array would cost 8 MB of Python
+        objects and the time to build them), the others are deserialized and handed to ``callback``.
+        """
+
+        def on_raw(data: bytes) -> None:
+            if len(data) > MAX_JOINT_STATE_BYTES:
+                self.reject(topic, f"length: {len(data)} bytes serialized (at most {MAX_JOINT_STATE_BYTES})")
+                return
+            callback(deserialize_message(data, JointState))
+
+        return self.create_subscription(JointState, topic, on_raw, qos, raw=True)
 
     def reject(self, topic: str, reason: str) -> None:
         """Drop one input message: count it (diagnostics) and log at a limited rate.

@@ -52,7 +52,7 @@ from dc_servo_friction.core.schedule import GainDecision, without_gain_choice
 from dc_servo_friction.core.schema import ConfigError
 from dc_servo_friction.core.timing import NS_PER_S, Gate, StampGate, sample_of
 from dc_servo_friction.nodes.base import ServoNode
-from dc_servo_friction.nodes.messages import check_joint_state, data_qos, joint_state, set_stamp, stamp_of
+from dc_servo_friction.nodes.messages import check_joint_state, data_qos, joint_state, set_stamp, stamp_of, state_qos
 from dc_servo_friction.nodes.process import StopFlag, run_node, spin_batch
 
 #: Lock-step: how long [s] a fresh controller waits for sample 0 before it answers a later first sample.
@@ -72,7 +72,6 @@ class ControllerNode(ServoNode):
     def __init__(self) -> None:
         """Build the core controller from the parameters and create the topics."""
         super().__init__("controller")
-        self.qos = data_qos()
         self.lockstep = self.timing.lockstep
         self.pub_cmd = self.data_publisher(JointState, "drive/command")
         self.pub_comp = self.data_publisher(JointState, "controller/compensation")
@@ -129,7 +128,7 @@ class ControllerNode(ServoNode):
         self._model_timeout_ns = int(self.timing.model_timeout * NS_PER_S)
         self._command_timeout_s = float(self.timing.command_timeout)
         if self.uses_model and self.sub_model is None:
-            self.sub_model = self.create_subscription(JointState, "model/state", self._on_model, self.qos)
+            self.sub_model = self.subscribe_joint_states("model/state", self._on_model, data_qos())
         return not keep
 
     def check_values(self, values: Any) -> None:
@@ -298,7 +297,7 @@ class ControllerNode(ServoNode):
             executor.spin_once(timeout_sec=0.05)
         if stop:
             return 0
-        self.sub_state = self.create_subscription(JointState, "drive/state", self._on_state, self.qos)
+        self.sub_state = self.subscribe_joint_states("drive/state", self._on_state, state_qos())
         while not stop:
             spin_batch(executor, 0.01)  # the callbacks of 10 ms in one call; the checks below every 10 ms
             now = time.monotonic_ns()

@@ -96,7 +96,7 @@ class DriveNode(ServoNode):
         self.pub_state = self.data_publisher(JointState, "drive/state")
         self.pub_friction = self.data_publisher(JointState, "drive/friction")
         self.pub_clock = self.create_publisher(Clock, "/clock", 10) if self.lockstep else None
-        self.sub_cmd = self.create_subscription(JointState, "drive/command", self._on_command, input_qos())
+        self.sub_cmd = self.subscribe_joint_states("drive/command", self._on_command, input_qos())
         self._state_msg = joint_state()
         self._friction_msg = joint_state()
         self._clock_msg = Clock()

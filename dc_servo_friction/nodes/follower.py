@@ -123,7 +123,7 @@ class FollowerNode(ServoNode):
             executor.spin_once(timeout_sec=0.05)
         if stop:
             return 0
-        self.sub_state = self.create_subscription(JointState, "drive/state", self._on_state, newest_qos())
+        self.sub_state = self.subscribe_joint_states("drive/state", self._on_state, newest_qos())
         self.started()
         while not stop:
             due = self.due

@@ -8,14 +8,19 @@
   ``drive/state`` with :func:`newest_qos` (reliable, keep-last 1). Whatever they did not take is
   replaced by the next sample, so a follower that falls behind skips to the present instead of
   working through a backlog.
-* The drive's input ``drive/command`` is
-  read with :func:`input_qos` (reliable, keep-last :data:`INPUT_DEPTH`). Each slot of a reader's
-  history keeps the memory of the largest sample it ever held (rmw_fastrtps gives readers
-  preallocated-with-realloc history memory, never shrunk), and fragments of a large sample occupy a
-  slot while they arrive, so the depth bounds what a flood of oversized messages can pin: about
-  (depth + 1) x the message size. The loop needs no more: in lock-step two samples are in flight, in
-  real time only the newest command is worth applying; an older one is replaced by the next
-  instead of waiting in a backlog.
+* The loop's own inputs are read shallow: the drive's ``drive/command`` with :func:`input_qos`
+  (keep-last :data:`INPUT_DEPTH`), the controller's ``drive/state`` with :func:`state_qos`
+  (keep-last :data:`STATE_DEPTH`). A reader holds each sample of its history, and each sample whose
+  fragments are arriving, whole in memory, so what a flood of oversized messages holds at once
+  grows with the depth (measured in docs/faults.md, "Oversized messages"). The loop needs no more:
+  in lock-step two samples are in flight; in real time the drive applies only the newest command,
+  and the controller rides out a stall of STATE_DEPTH periods without losing a sample it must
+  answer. The controller's ``model/state`` stays deep (:func:`data_qos`): the model publishes up to
+  ``timing.model_lead`` + 1 samples at once, ahead of the drive.
+* Every JointState is taken serialized and rejected by its length (:data:`MAX_JOINT_STATE_BYTES`)
+  before it becomes Python objects
+  (:meth:`~dc_servo_friction.nodes.base.ServoNode.subscribe_joint_states`). Memory freed after a
+  flood returns to the system where the node's Fast DDS profile applies (docs/faults.md).
 """
 
 from __future__ import annotations
@@ -32,8 +37,14 @@ from dc_servo_friction.core.timing import NS_PER_S
 
 #: Depth of the reliable keep-last history of every data topic (see the module docstring).
 QOS_DEPTH = 1000
-#: Depth of the reliable keep-last history of the loop's own inputs (see the module docstring).
+#: Depth of the reliable keep-last history of the drive's drive/command (see the module docstring).
 INPUT_DEPTH = 2
+#: Depth of the reliable keep-last history of the controller's drive/state (see the module docstring).
+STATE_DEPTH = 4
+#: Longest serialized JointState a node deserializes [bytes]. A message of the contract (one joint,
+#: at most two entries per field) takes under 200 bytes plus its frame_id; a longer one is rejected
+#: by its length before it becomes Python objects.
+MAX_JOINT_STATE_BYTES = 4096
 
 
 def _reliable(depth: int) -> QoSProfile:
@@ -53,6 +64,11 @@ def data_qos() -> QoSProfile:
 def input_qos() -> QoSProfile:
     """QoS of the drive's drive/command subscription: reliable, keep-last INPUT_DEPTH."""
     return _reliable(INPUT_DEPTH)
+
+
+def state_qos() -> QoSProfile:
+    """QoS of the controller's drive/state subscription: reliable, keep-last STATE_DEPTH."""
+    return _reliable(STATE_DEPTH)
 
 
 def newest_qos() -> QoSProfile:

@@ -46,6 +46,10 @@ EXIT_CONFIG = 2
 TEARDOWN_S = 0.5
 #: prctl(2) option: the signal this process gets when its parent dies.
 PR_SET_PDEATHSIG = 1
+#: mallopt(3) option of glibc: the size from which an allocation gets pages of its own (mmap).
+M_MMAP_THRESHOLD = -3
+#: Allocations of at least this size [bytes] are mapped on their own, so freeing them returns the memory.
+MMAP_THRESHOLD_BYTES = 256 * 1024
 
 
 def follow_supervisor() -> None:
@@ -65,6 +69,21 @@ def follow_supervisor() -> None:
         return
     if str(os.getppid()) != supervisor:
         os.kill(os.getpid(), signal.SIGTERM)
+
+
+def return_large_blocks() -> None:
+    """Give every allocation of :data:`MMAP_THRESHOLD_BYTES` or more pages of its own (glibc ``mallopt``).
+
+    glibc serves a large block from the heap once a block of that size has been freed (its mmap
+    threshold grows up to 32 MiB), and a freed heap block stays with the process. So a node that
+    received a flood of oversized messages (the middleware holds each whole while its fragments
+    arrive) would keep that memory for good. Fixed, the threshold also stops growing, and a freed
+    large block is unmapped. Not glibc: nothing is changed.
+    """
+    try:
+        ctypes.CDLL(None).mallopt(M_MMAP_THRESHOLD, MMAP_THRESHOLD_BYTES)
+    except (OSError, AttributeError):  # pragma: no cover - no mallopt in this libc
+        return
 
 
 def arm_stop_watchdog(timeout_s: float) -> None:
@@ -158,6 +177,7 @@ def run_node(name: str, factory: Callable[[], ServoNode], argv: list[str] | None
     stop = StopFlag()
     claim_process()
     apply_network_defaults()
+    return_large_blocks()
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     signal.signal(signal.SIGINT, stop.set)
     signal.signal(signal.SIGTERM, stop.set)

@@ -98,10 +98,11 @@ def test_a_second_run_on_the_same_domain_is_refused_and_the_first_completes(tmp_
     assert first.returncode == 0, first_err[-3000:]
     run = read_bag(first_out / "bag")
     assert not any("truncated" in w for w in run.warnings), run.warnings
-    # Without SCHED_FIFO a loaded machine makes the drive skip periods (and the followers shed samples);
-    # nearly every sample the drive published is answered and recorded.
+    # Without SCHED_FIFO a loaded machine makes the drive skip periods (and the followers shed samples),
+    # and a drive sample the controller could not take within its input depth (nodes.messages.STATE_DEPTH
+    # periods) is replaced unanswered; most samples the drive published are answered and recorded.
     assert run.counts["drive/state"] > 0.1 * FIRST_S * 1000, run.counts
-    assert run.counts["drive/command"] >= 0.95 * run.counts["drive/state"], run.counts
+    assert run.counts["drive/command"] >= 0.8 * run.counts["drive/state"], run.counts
 
 
 def test_claim_without_a_choice_takes_a_free_domain() -> None:

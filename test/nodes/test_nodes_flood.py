@@ -39,8 +39,7 @@ def _rejected(probe: Probe, node: str, topic: str) -> int:
     return int(d[-1].get(f"{topic}: length", "0")) if d else 0
 
 
-# The controller is not bounded yet: a shallow drive/state history loses samples it must answer in real time.
-@pytest.mark.parametrize(("node", "topic"), [("drive", "drive/command")])
+@pytest.mark.parametrize(("node", "topic"), [("drive", "drive/command"), ("controller", "drive/state")])
 def test_a_flood_of_oversized_arrays_is_rejected_without_memory_growth(node: str, topic: str, tmp_path: Path) -> None:
     domain = fresh_domain()
     cluster = Cluster(domain, tmp_path)

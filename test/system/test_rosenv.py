@@ -12,6 +12,7 @@ from dc_servo_friction.rosenv import (
     LOOPBACK_MARK,
     LOOPBACK_PROFILE,
     PROFILE_ENV,
+    QOS_FROM_XML_ENV,
     apply_network_defaults,
     ros_env,
     user_env,
@@ -43,7 +44,15 @@ def test_apply_network_defaults_keeps_the_users_range(monkeypatch: pytest.Monkey
 
 # --- loopback sockets: the package's Fast DDS profile where loopback is the only wish --------------------
 
-PROFILE_VARS = (PROFILE_ENV, "FASTDDS_DEFAULT_PROFILES_FILE", LOOPBACK_MARK, "ROS_STATIC_PEERS", "ROS_LOCALHOST_ONLY")
+PROFILE_VARS = (
+    PROFILE_ENV,
+    "FASTDDS_DEFAULT_PROFILES_FILE",
+    LOOPBACK_MARK,
+    "ROS_STATIC_PEERS",
+    "ROS_LOCALHOST_ONLY",
+    QOS_FROM_XML_ENV,
+    "RMW_FASTRTPS_PUBLICATION_MODE",
+)
 
 
 @pytest.fixture
@@ -59,12 +68,14 @@ def test_loopback_range_alone_loads_the_loopback_profile(loopback_only: pytest.M
     apply_network_defaults()
     assert os.environ[RANGE] == "SYSTEM_DEFAULT"  # not the rmw's LOCALHOST participant (binds 0.0.0.0)
     assert Path(os.environ[PROFILE_ENV]) == LOOPBACK_PROFILE
+    assert os.environ[QOS_FROM_XML_ENV] == "1"  # the profile's endpoint QoS (readers free what they held)
     assert LOOPBACK_PROFILE.is_file()
     apply_network_defaults()  # twice: the same
     assert os.environ[LOOPBACK_MARK] == "LOCALHOST"
     child = ros_env()  # a child gets the variables as the user set them, and applies the defaults itself
     assert child[RANGE] == "LOCALHOST"
     assert PROFILE_ENV not in child
+    assert QOS_FROM_XML_ENV not in child
     assert LOOPBACK_MARK not in child
 
 
@@ -76,6 +87,8 @@ def test_loopback_range_alone_loads_the_loopback_profile(loopback_only: pytest.M
         ("FASTDDS_DEFAULT_PROFILES_FILE", "/a/profile/of/theirs.xml"),
         ("RMW_IMPLEMENTATION", "rmw_cyclonedds_cpp"),
         ("ROS_LOCALHOST_ONLY", "1"),
+        (QOS_FROM_XML_ENV, "1"),  # endpoint QoS from a profile of theirs
+        ("RMW_FASTRTPS_PUBLICATION_MODE", "ASYNCHRONOUS"),  # the profile's QoS would ignore it
     ],
 )
 def test_any_other_network_wish_keeps_the_rmws_loopback(
@@ -86,6 +99,7 @@ def test_any_other_network_wish_keeps_the_rmws_loopback(
     assert os.environ[RANGE] == "LOCALHOST"
     assert LOOPBACK_MARK not in os.environ
     assert os.environ.get(PROFILE_ENV) == (value if name == PROFILE_ENV else None)
+    assert os.environ.get(QOS_FROM_XML_ENV) == (value if name == QOS_FROM_XML_ENV else None)
 
 
 def test_a_process_that_is_not_ours_keeps_the_rmws_loopback(loopback_only: pytest.MonkeyPatch) -> None:
