@@ -24,9 +24,10 @@ from sensor_msgs.msg import JointState
 
 from dc_servo_friction.contract import DRIVE_STATE_LONGEST, JOINT_STATE_FIELDS, timing_report_line, topic_path
 from dc_servo_friction.core.params import Config
-from dc_servo_friction.core.schema import SPECS, ConfigError, Value, keys_for_node
+from dc_servo_friction.core.schema import SPECS, ConfigError, Value, keys_for_node, owned_keys
 from dc_servo_friction.core.timing import NS_PER_S, Gate, StampGate, Stats, TimingParams
 from dc_servo_friction.nodes.messages import MAX_JOINT_STATE_BYTES, check_joint_state, data_qos, stamp_of
+from dc_servo_friction.nodes.owner import OwnerFollow
 from dc_servo_friction.nodes.parameters import changed_values, descriptor, start_values
 from dc_servo_friction.nodes.peers import subscribed_nodes
 from dc_servo_friction.nodes.twins import INSTANCE_KEY, LISTEN_S, TwinWatch
@@ -68,6 +69,9 @@ class ServoNode(Node):
         self._pending: dict[str, Value] | None = None
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.add_post_set_parameters_callback(self._after_set_parameters)
+        owned = owned_keys(name)
+        #: Where another node owns some of this node's keys: takes its values (nodes.owner).
+        self.owner_follow = OwnerFollow(self, *owned) if owned is not None else None
         self.rejected: dict[str, int] = {}
         self.counters: dict[str, int] = {}
         self.stats: dict[str, Stats] = {}
@@ -90,6 +94,9 @@ class ServoNode(Node):
 
     # ---- parameters -------------------------------------------------------------------------
     def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
+        if self.owner_follow is not None and (why := self.owner_follow.refusal(p.name for p in params)):
+            self._pending = None
+            return SetParametersResult(successful=False, reason=why)
         try:
             new = changed_values(self.values, params)
             self.check_values(new)

@@ -18,6 +18,9 @@ A model started late, or restarted, replays samples 0..k-1 unpublished (microsec
 then publishes from k on, so its samples are always those of a model that ran from sample 0. A
 drive restart (stamps back to the start) resets it. A runtime parameter change replays the loop
 from sample 0 with the new values (the model is a function of the configuration and the sample).
+The experiment keys it shares with the controller are the controller's: the model takes the
+controller's values at start and after every change, and refuses a set of them on itself
+(nodes.owner).
 """
 
 from __future__ import annotations
@@ -101,11 +104,23 @@ class ModelNode(FollowerNode):
         self._advance(k + self.lead)
 
     def waiting_for(self) -> list[str]:
-        """In model_following also the controller (a model/state subscriber)."""
+        """In model_following also the controller: a model/state subscriber, and its loop parameters."""
+        follow = self.owner_follow
+        if follow is not None:
+            follow.poll()
         what = self.start_conditions()
-        if self.config.compensation.mode == "model_following" and self.pub_state.get_subscription_count() < 1:
-            what.append("the controller (a model/state subscriber)")
+        if self.config.compensation.mode == "model_following":
+            if self.pub_state.get_subscription_count() < 1:
+                what.append("the controller (a model/state subscriber)")
+            elif follow is not None and not follow.synced:
+                what.append(f"the loop parameters of {follow.owner}")
         return what
+
+    def after_spin(self, now_ns: int) -> bool:
+        """Take the controller's start values once it is up (whenever it starts)."""
+        if self.owner_follow is not None:
+            self.owner_follow.poll()
+        return False
 
     def joined(self, k: int) -> None:
         """Joined a running drive: real time replays 0..k-1 unpublished and publishes from k on.

@@ -17,7 +17,7 @@ here: ``from dc_servo_friction.core.schema import SCHEMA, validate_value``.
 from __future__ import annotations
 
 from dc_servo_friction.core.schema.files import flatten, load_config_file, nest, parse_set
-from dc_servo_friction.core.schema.nodes import NODE_KEYS, keys_for_node, node_only_keys, nodes_of
+from dc_servo_friction.core.schema.nodes import NODE_KEYS, OWNERS, keys_for_node, node_only_keys, nodes_of, owned_keys
 from dc_servo_friction.core.schema.spec import ConfigError, ParamSpec, Value, check_value
 from dc_servo_friction.core.schema.table import (
     NODE_ONLY_GROUPS,
@@ -34,6 +34,7 @@ from dc_servo_friction.core.schema.table import (
 __all__ = [
     "NODE_KEYS",
     "NODE_ONLY_GROUPS",
+    "OWNERS",
     "SCHEMA",
     "SPECS",
     "ConfigError",
@@ -48,6 +49,7 @@ __all__ = [
     "nest",
     "node_only_keys",
     "nodes_of",
+    "owned_keys",
     "parse_set",
     "resolve",
     "spec_for",

@@ -78,6 +78,24 @@ NODE_KEYS: dict[str, tuple[str, ...]] = {
 }
 
 
+#: The node that owns the keys another node shares with it: a runtime set goes to the owner, and the
+#: other node takes the owner's values (nodes.owner). The model's no-load loop is the controller's
+#: loop without load, so the controller owns every experiment key the model uses.
+OWNERS: dict[str, str] = {"model": "controller"}
+
+
+def owned_keys(name: str) -> tuple[str, tuple[str, ...]] | None:
+    """The owner of node ``name``'s shared keys and those keys (schema order), or None if it owns its keys.
+
+    Shared: the experiment keys (not ``timing.*``, ``recorder.*``) that both nodes declare.
+    """
+    owner = OWNERS.get(name)
+    if owner is None:
+        return None
+    theirs = set(keys_for_node(owner))
+    return owner, tuple(k for k in keys_for_node(name) if k in theirs and k.partition(".")[0] not in NODE_ONLY_GROUPS)
+
+
 def keys_for_node(name: str) -> tuple[str, ...]:
     """The parameter keys node ``name`` declares (schema order).
 

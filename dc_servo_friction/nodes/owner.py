@@ -1,0 +1,136 @@
+"""One owner for shared keys: a node takes the values of the node that owns them (the model, the controller's).
+
+The model's no-load loop is the controller's loop without load, so the two must run with the same
+experiment values. The controller owns them (:data:`~dc_servo_friction.core.schema.OWNERS`):
+
+* At start the model asks the controller's parameter service for them, once it is up, and takes
+  them (in ``model_following``, where the controller uses the model's samples, it waits for them
+  before it follows the drive).
+* Each change the controller accepts is published on ``/parameter_events``; the model applies the
+  same values at once, through its own checks (:meth:`OwnerFollow.adopt`).
+* A ``ros2 param set`` of one of these keys on the model itself is refused, naming the owner.
+
+Read-only keys (the rate) cannot follow a running node: where they differ at start, the model says so
+and keeps its own.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Iterable, Mapping
+from typing import TYPE_CHECKING, Any
+
+from rcl_interfaces.msg import ParameterEvent
+from rclpy.parameter import Parameter, parameter_value_to_python
+from rclpy.parameter_client import AsyncParameterClient
+from rclpy.qos import qos_profile_parameter_events
+
+from dc_servo_friction.core.schema import SPECS, Value
+
+#: How often a node asks whether the owner's parameter services are up [ns].
+POLL_NS = 200_000_000
+
+if TYPE_CHECKING:
+    from rclpy.task import Future
+
+    from dc_servo_friction.nodes.base import ServoNode
+
+
+def qualified(namespace: str, name: str) -> str:
+    """The fully qualified name of node ``name`` in ``namespace`` ("/" or "/axis1")."""
+    return f"{namespace.rstrip('/')}/{name}"
+
+
+class OwnerFollow:
+    """Keeps ``keys`` of ``node`` at the values of the node ``owner`` in the same namespace.
+
+    Attributes:
+        owner: The owner's fully qualified name.
+        synced: The owner's start values were taken (or found equal).
+    """
+
+    def __init__(self, node: ServoNode, owner: str, keys: Iterable[str]) -> None:
+        """Subscribe to ``/parameter_events`` and prepare a client of the owner's parameter services."""
+        self.node = node
+        self.owner = qualified(node.get_namespace(), owner)
+        self.keys = tuple(keys)
+        self._settable = tuple(k for k in self.keys if not SPECS[k].read_only)
+        self.synced = False
+        self._applying = False
+        self._future: Future | None = None
+        self._polled_ns = 0
+        self._client = AsyncParameterClient(node, self.owner)
+        self._sub = node.create_subscription(
+            ParameterEvent, "/parameter_events", self._on_event, qos_profile_parameter_events
+        )
+
+    def refusal(self, names: Iterable[str]) -> str | None:
+        """Why a set of ``names`` on this node is refused (one of them is the owner's), or None."""
+        if self._applying:
+            return None
+        owned = [n for n in names if n in self.keys]
+        if not owned:
+            return None
+        return (
+            f"{', '.join(owned)}: owned by {self.owner} (the {self.node.get_name()} follows it); "
+            f"set {'it' if len(owned) == 1 else 'them'} on {self.owner}"
+        )
+
+    def poll(self) -> None:
+        """Ask the owner for its values once its parameter services are up (one request)."""
+        if self.synced or self._future is not None:
+            return
+        now = time.monotonic_ns()
+        if now - self._polled_ns < POLL_NS:
+            return
+        self._polled_ns = now
+        if not self._client.services_are_ready():
+            return
+        self._future = self._client.get_parameters(list(self.keys))
+        self._future.add_done_callback(self._on_values)
+
+    def _on_values(self, future: Future) -> None:
+        try:
+            response: Any = future.result()
+        except Exception as exc:  # the owner left before it answered: ask again later
+            self.node.get_logger().warning(f"could not get {self.owner}'s values: {exc}")
+            self._future = None
+            return
+        values = {k: parameter_value_to_python(v) for k, v in zip(self.keys, response.values, strict=False)}
+        fixed = {k: v for k, v in values.items() if SPECS[k].read_only and v is not None and v != self.node.values[k]}
+        for key, value in fixed.items():
+            self.node.get_logger().error(
+                f"{key} is {value} on {self.owner} but {self.node.values[key]} here, and read-only: "
+                f"restart the {self.node.get_name()} with {key}:={value}"
+            )
+        self.adopt({k: v for k, v in values.items() if k not in fixed}, "start values")
+        self.synced = True
+
+    def _on_event(self, event: ParameterEvent) -> None:
+        if event.node != self.owner:
+            return
+        values = {
+            p.name: parameter_value_to_python(p.value)
+            for p in (*event.new_parameters, *event.changed_parameters)
+            if p.name in self.keys
+        }
+        if values:
+            self.adopt(values, "a change")
+
+    def adopt(self, values: Mapping[str, Value | None], what: str) -> bool:
+        """Set the owner's ``values`` on this node (one atomic set, through its checks); True if applied."""
+        differ = {k: v for k, v in values.items() if k in self._settable and v is not None and v != self.node.values[k]}
+        if not differ:
+            return True
+        self._applying = True
+        try:
+            result = self.node.set_parameters_atomically([Parameter(k, value=v) for k, v in differ.items()])
+        finally:
+            self._applying = False
+        listed = ", ".join(f"{k}={v}" for k, v in differ.items())
+        if result.successful:
+            self.node.get_logger().info(f"following {self.owner}, {what}: {listed}")
+            return True
+        self.node.count("owner_values_refused")
+        self.node.get_logger().error(f"cannot follow {self.owner}, {what} ({listed}): {result.reason}")
+        return False
