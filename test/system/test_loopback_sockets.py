@@ -27,7 +27,9 @@ from dc_servo_friction.contract import DRIVE_STARTED
 from dc_servo_friction.rosenv import LOOPBACK_MARK, ros_env
 from dc_servo_friction.rosenv import private_domain_id as fresh_domain
 
-#: The plain subscriber: rmw_fastrtps's LOCALHOST participant (no profile), counts drive/state for 3 s.
+#: The plain subscriber: rmw_fastrtps's LOCALHOST participant (no profile), counts drive/state until it
+#: has 101 samples or 15 s have passed. A participant that joins later meets running ones only after
+#: some seconds (measured here: 0.2-4.6 s against our nodes, 2.5 s against a plain publisher).
 LISTENER = textwrap.dedent(
     """
     import time, rclpy
@@ -38,8 +40,8 @@ LISTENER = textwrap.dedent(
     got = []
     qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
     node.create_subscription(JointState, "drive/state", got.append, qos)
-    end = time.monotonic() + 3.0
-    while time.monotonic() < end:
+    end = time.monotonic() + 15.0
+    while time.monotonic() < end and len(got) <= 100:
         rclpy.spin_once(node, timeout_sec=0.05)
     print(len(got))
     """
@@ -77,7 +79,7 @@ def test_loopback_nodes_bind_no_socket_beyond_loopback_and_meet_the_rmws_localho
         "timing.mode": "realtime",
         "timing.drive_state_subscribers": 1,
         "control.rate_hz": 250.0,
-        "reference.duration": 8.0,
+        "reference.duration": 30.0,
         "compensation.mode": "none",
     }
     cluster = Cluster(domain, tmp_path)
@@ -107,4 +109,4 @@ def test_loopback_nodes_bind_no_socket_beyond_loopback_and_meet_the_rmws_localho
         beyond = [a for a in addresses if not ipaddress.ip_address(a.rsplit(":", 1)[0]).is_loopback]
         assert not beyond, (name, beyond)
     assert listener.returncode == 0, listener.stderr
-    assert int(listener.stdout.split()[-1]) > 100, listener.stdout  # 250 Hz for 3 s, after discovery
+    assert int(listener.stdout.split()[-1]) > 100, listener.stdout  # 250 Hz, after discovery
