@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import subprocess
 import sys
@@ -33,6 +34,7 @@ import yaml
 
 from dc_servo_friction.cli.common import add_set_option, set_overrides
 from dc_servo_friction.contract import timing_report_in
+from dc_servo_friction.core.timing import in_time_fraction
 from dc_servo_friction.launching import lockstep_peers
 from dc_servo_friction.rosenv import pick_domain_id, ros_env
 from dc_servo_friction.system.plan import NODES, STOP_ORDER, add_rt_priority, node_command, params_document
@@ -137,7 +139,7 @@ def run_system(  # noqa: PLR0917 - the benchmark's few knobs
         }
     d = reports.get("drive", {})
     c = d.get("counters", {})
-    ticks = sum(v for k, v in c.items() if k.startswith("ticks_") and k != "ticks_start")
+    in_time = in_time_fraction(c)
     lat = d.get("command_latency_s", {})
     res: dict[str, Any] = {
         "mode": mode,
@@ -169,7 +171,7 @@ def run_system(  # noqa: PLR0917 - the benchmark's few knobs
     }
     if mode == "realtime":
         res.update(
-            in_time_fraction=round(c.get("ticks_in_time", 0) / ticks, 5) if ticks else None,
+            in_time_fraction=round(in_time, 5) if math.isfinite(in_time) else None,
             deadline_misses=c.get("deadline_misses"),
             safe_state_ticks=c.get("ticks_safe"),
             skipped_periods=c.get("skipped_periods"),

@@ -28,6 +28,7 @@ from dc_servo_friction.bag.align import read_bag
 from dc_servo_friction.bag.reader import resolve_bags
 from dc_servo_friction.bag.run_data import RunData
 from dc_servo_friction.core.schema import SPECS
+from dc_servo_friction.core.timing import in_time_fraction
 
 
 @dataclass(frozen=True)
@@ -64,6 +65,10 @@ class LoopStats:
         missing_commands: drive/state samples without a drive/command of the same stamp.
         late_commands: Commands received more than one period after their state (real-time runs;
             -1 otherwise: a lock-step loop has no deadline).
+        in_time_fraction: Share of the drive's periods whose applied command answered the previous
+            sample (core.timing.in_time_fraction of its tick counters, as of its last diagnostics
+            status); NaN without the drive's diagnostics.
+        skipped_periods: Periods the real-time drive skipped to stay aligned (its last status; -1 without).
         diagnostics: Per node (status name), numeric key -> :class:`KeyStats`.
         diagnostics_messages: Number of diagnostics statuses in the bag.
         worst_level: Highest diagnostics level seen (0 OK, 1 WARN, 2 ERROR, 3 STALE; -1 none).
@@ -80,6 +85,8 @@ class LoopStats:
     latency_max_ms: float
     missing_commands: int
     late_commands: int
+    in_time_fraction: float = math.nan
+    skipped_periods: int = -1
     diagnostics: dict[str, dict[str, KeyStats]] = field(default_factory=dict)
     diagnostics_messages: int = 0
     worst_level: int = -1
@@ -187,6 +194,8 @@ def loop_statistics(run: RunData, nominal_rate_hz: float) -> LoopStats | None:
     latency = (command[both] - state[both]) * 1.0e-6
     period_ms = 1.0e3 / nominal_rate_hz if nominal_rate_hz > 0 else math.inf
     levels = [d.level for d in run.diagnostics]
+    diagnostics = diagnostics_summary(run)
+    drive = next((keys for node, keys in diagnostics.items() if node.rsplit("/", 1)[-1] == "drive"), {})
     return LoopStats(
         achieved_rate_hz=rate,
         nominal_rate_hz=nominal_rate_hz,
@@ -199,7 +208,9 @@ def loop_statistics(run: RunData, nominal_rate_hz: float) -> LoopStats | None:
         latency_max_ms=float(latency.max()) if latency.size else math.nan,
         missing_commands=int((have_state & (command < 0)).sum()),
         late_commands=int((latency > period_ms).sum()) if run.timing_mode == "realtime" else -1,
-        diagnostics=diagnostics_summary(run),
+        in_time_fraction=in_time_fraction({k: v.last for k, v in drive.items()}),
+        skipped_periods=int(drive["skipped_periods"].last) if "skipped_periods" in drive else -1,
+        diagnostics=diagnostics,
         diagnostics_messages=len(run.diagnostics),
         worst_level=max(levels) if levels else -1,
     )
@@ -377,6 +388,11 @@ def format_bag(r: BagReport) -> str:
             f"{loop.missing_commands} missing"
             + (f", {loop.late_commands} late (> 1 period)" if loop.late_commands >= 0 else "")
         )
+        if math.isfinite(loop.in_time_fraction):
+            lines.append(
+                f"  in time          {100 * loop.in_time_fraction:.1f} % of the drive's periods applied the answer "
+                f"to the previous sample; {loop.skipped_periods} periods skipped"
+            )
         if loop.diagnostics:
             lines.append(f"  diagnostics      {loop.diagnostics_messages} statuses, worst level {loop.worst_level}")
             for node, keys in sorted(loop.diagnostics.items()):

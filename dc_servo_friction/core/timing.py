@@ -94,6 +94,24 @@ class Verdict(Enum):
     BLOCKED = "blocked"  # more than one publisher and policy safe_state: 0 V
 
 
+def tick_key(verdict: Verdict) -> str:
+    """The drive's counter of ``verdict`` ticks, as its diagnostics and timing report name it (``ticks_late``)."""
+    return f"ticks_{verdict.value}"
+
+
+def in_time_fraction(counts: Mapping[str, float]) -> float:
+    """Share of the drive's ticks after sample 0 whose applied command answered the previous sample.
+
+    Args:
+        counts: Tick counts by :func:`tick_key` name (the drive's counters); missing names count 0.
+
+    Returns:
+        in time / (in time + late + safe + blocked); NaN before the first such tick.
+    """
+    ticks = sum(counts.get(tick_key(v), 0.0) for v in Verdict if v is not Verdict.START)
+    return counts.get(tick_key(Verdict.IN_TIME), 0.0) / ticks if ticks > 0 else math.nan
+
+
 @dataclass
 class CommandLatch:
     """The drive's zero-order hold of commands, with deadline misses and the safe state.

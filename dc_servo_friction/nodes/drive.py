@@ -68,6 +68,7 @@ from dc_servo_friction.core.timing import (
     is_sample_stamp,
     sample_of,
     stamp_ns,
+    tick_key,
 )
 from dc_servo_friction.nodes.base import ServoNode
 from dc_servo_friction.nodes.messages import check_joint_state, input_qos, joint_state, set_stamp, stamp_of
@@ -113,7 +114,7 @@ class DriveNode(ServoNode):
         self.plant_fault: str | None = None  # why the plant state went non-finite (then the loop ends)
         self._tick: tuple[int, int, int] | None = None  # realtime: (t0, time of the last tick, its sample) [ns]
         for v in Verdict:
-            self.counters[f"ticks_{v.value}"] = 0
+            self.counters[tick_key(v)] = 0
         self.counters["deadline_misses"] = 0
         self.counters["skipped_periods"] = 0
         self.counters["stale_commands"] = 0
@@ -208,7 +209,7 @@ class DriveNode(ServoNode):
                 self.get_logger().info(f"one source on drive/command again at sample {k}")
         blocked = two and self.timing.multiple_publishers == "safe_state"
         u, verdict = self.latch.latch(k, blocked)
-        self.counters[f"ticks_{verdict.value}"] += 1
+        self.counters[tick_key(verdict)] += 1
         if verdict in (Verdict.LATE, Verdict.SAFE):
             self.counters["deadline_misses"] += 1
         if verdict is Verdict.SAFE:

@@ -1,0 +1,71 @@
+"""The in-time fraction: the drive's tick counters, and what `dc-servo analyze` reports from a bag's diagnostics."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from dc_servo_friction.analysis.report import loop_statistics
+from dc_servo_friction.bag.records import DiagnosticSample
+from dc_servo_friction.bag.run_data import RunData
+from dc_servo_friction.core.timing import CommandLatch, Verdict, in_time_fraction, tick_key
+
+
+def test_in_time_fraction_counts_every_tick_after_sample_0() -> None:
+    # Commands answer samples 0..4 in time, then stop: the held one is late for 2 ticks, then the
+    # safe state (timeout 2 periods); one blocked tick at the end.
+    latch = CommandLatch(1e-3, 2.5e-3)
+    counts = {tick_key(v): 0 for v in Verdict}
+    for k in range(10):
+        if 1 <= k <= 5:
+            latch.offer(k - 1, 0.1 * k)
+        counts[tick_key(latch.latch(k)[1])] += 1
+    counts[tick_key(latch.latch(10, blocked=True)[1])] += 1
+    assert counts == {"ticks_start": 1, "ticks_in_time": 5, "ticks_late": 2, "ticks_safe": 2, "ticks_blocked": 1}
+    assert in_time_fraction(counts) == 5 / 10
+    assert math.isnan(in_time_fraction({"ticks_start": 1}))
+
+
+def _run(diagnostics: list[DiagnosticSample]) -> RunData:
+    n = 5
+    stamps = np.arange(n, dtype=np.int64) * 1_000_000
+    return RunData(
+        path=Path("bag"),
+        storage="mcap",
+        stamp_ns=stamps,
+        signals={},
+        custom_data={"timing_mode": "realtime"},
+        topics={},
+        counts={},
+        diagnostics=diagnostics,
+        clock_ns=np.empty(0, dtype=np.int64),
+        receive_ns={"drive/state": stamps + 5, "drive/command": stamps + 300_000},
+    )
+
+
+def _status(name: str, **values: int) -> DiagnosticSample:
+    return DiagnosticSample(0, name, 0, "running", {k: str(v) for k, v in values.items()})
+
+
+def test_analyze_takes_the_in_time_fraction_from_the_drives_last_status() -> None:
+    drive = "/axis1/drive"
+    run = _run(
+        [
+            _status(drive, ticks_start=1, ticks_in_time=10, ticks_late=10, skipped_periods=0),
+            _status("/axis1/controller", ticks_in_time=0, ticks_late=99),
+            _status(drive, ticks_start=1, ticks_in_time=970, ticks_late=20, ticks_safe=10, skipped_periods=3),
+        ]
+    )
+    loop = loop_statistics(run, 1000.0)
+    assert loop is not None
+    assert loop.in_time_fraction == 970 / 1000
+    assert loop.skipped_periods == 3
+
+
+def test_without_the_drives_diagnostics_the_in_time_fraction_is_unknown() -> None:
+    loop = loop_statistics(_run([_status("/controller", ticks_in_time=5)]), 1000.0)
+    assert loop is not None
+    assert math.isnan(loop.in_time_fraction)
+    assert loop.skipped_periods == -1
