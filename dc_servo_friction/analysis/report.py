@@ -28,7 +28,7 @@ from dc_servo_friction.bag.align import read_bag
 from dc_servo_friction.bag.reader import resolve_bags
 from dc_servo_friction.bag.run_data import RunData
 from dc_servo_friction.core.schema import SPECS
-from dc_servo_friction.core.timing import in_time_fraction
+from dc_servo_friction.core.timing import IN_TIME_OK, REMEDIES, in_time_fraction
 
 
 @dataclass(frozen=True)
@@ -393,6 +393,8 @@ def format_bag(r: BagReport) -> str:
                 f"  in time          {100 * loop.in_time_fraction:.1f} % of the drive's periods applied the answer "
                 f"to the previous sample; {loop.skipped_periods} periods skipped"
             )
+            if loop.in_time_fraction < IN_TIME_OK:
+                lines.append(f"  remedy           the loop missed deadlines: try {', or '.join(REMEDIES)}")
         if loop.diagnostics:
             lines.append(f"  diagnostics      {loop.diagnostics_messages} statuses, worst level {loop.worst_level}")
             for node, keys in sorted(loop.diagnostics.items()):

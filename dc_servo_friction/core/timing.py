@@ -112,6 +112,70 @@ def in_time_fraction(counts: Mapping[str, float]) -> float:
     return counts.get(tick_key(Verdict.IN_TIME), 0.0) / ticks if ticks > 0 else math.nan
 
 
+#: In-time fraction over the last second from which the drive reports OK; WARN from IN_TIME_WARN, ERROR below.
+IN_TIME_OK = 0.99
+#: See :data:`IN_TIME_OK`.
+IN_TIME_WARN = 0.90
+#: What a user can do when the real-time loop misses its deadlines, best first (the first: real-time priority).
+REMEDIES = (
+    "real-time priority (dc-servo run --rt-priority 20, or timing.rt_priority; needs CAP_SYS_NICE)",
+    "lock-step (--timing lockstep)",
+    "a lower rate (--set control.rate_hz=500)",
+)
+
+
+def remedies(rt_priority: int) -> tuple[str, ...]:
+    """:data:`REMEDIES` for a node running at ``rt_priority`` (0: ordinary scheduling; else without the first)."""
+    return REMEDIES[1:] if rt_priority > 0 else REMEDIES
+
+
+class InTimeWindow:
+    """The in-time fraction of the drive's last ``n`` ticks, its diagnostics level and its changes."""
+
+    def __init__(self, n: int, advice: tuple[str, ...] = REMEDIES) -> None:
+        """An empty window of ``n`` >= 1 ticks (the rate: one second); ``advice``: the remedies it names."""
+        self._ring = bytearray(max(1, n))
+        self._advice = advice
+        self._i = self._filled = self._in_time = 0
+        self._said = 0  # the level last reported by changed()
+
+    def add(self, in_time: bool) -> None:
+        """Record one tick (after sample 0)."""
+        ring, i = self._ring, self._i
+        if self._filled == len(ring):
+            self._in_time -= ring[i]
+        else:
+            self._filled += 1
+        ring[i] = 1 if in_time else 0
+        self._in_time += ring[i]
+        self._i = (i + 1) % len(ring)
+
+    @property
+    def fraction(self) -> float:
+        """In-time ticks / ticks in the window (1.0 while empty)."""
+        return self._in_time / self._filled if self._filled else 1.0
+
+    def level(self) -> int:
+        """0 (OK) from :data:`IN_TIME_OK`, 1 (WARN) from :data:`IN_TIME_WARN`, else 2 (ERROR)."""
+        f = self.fraction
+        return 0 if f >= IN_TIME_OK else 1 if f >= IN_TIME_WARN else 2
+
+    def describe(self) -> str:
+        """One line: the fraction, and the remedies when the loop misses its deadlines."""
+        text = f"{100 * self.fraction:.1f} % of the last second's periods in time"
+        if self.level() == 0:
+            return text
+        return f"{text}: the loop misses its deadlines; try {', or '.join(self._advice)}"
+
+    def changed(self) -> int | None:
+        """The level if it differs from the one this returned last (starting at OK), else None."""
+        level = self.level()
+        if level == self._said:
+            return None
+        self._said = level
+        return level
+
+
 @dataclass
 class CommandLatch:
     """The drive's zero-order hold of commands, with deadline misses and the safe state.

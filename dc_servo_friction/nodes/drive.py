@@ -63,9 +63,11 @@ from dc_servo_friction.core.sources import SourceGuard
 from dc_servo_friction.core.timing import (
     NS_PER_S,
     CommandLatch,
+    InTimeWindow,
     Schedule,
     Verdict,
     is_sample_stamp,
+    remedies,
     sample_of,
     stamp_ns,
     tick_key,
@@ -117,6 +119,7 @@ class DriveNode(ServoNode):
             self.counters[tick_key(v)] = 0
         self.counters["deadline_misses"] = 0
         self.counters["skipped_periods"] = 0
+        self.in_time = InTimeWindow(round(1.0 / self.dt_s), remedies(self.timing.rt_priority))  # the last second
         self.counters["stale_commands"] = 0
 
     # ---- configuration ----------------------------------------------------------------------
@@ -210,6 +213,8 @@ class DriveNode(ServoNode):
         blocked = two and self.timing.multiple_publishers == "safe_state"
         u, verdict = self.latch.latch(k, blocked)
         self.counters[tick_key(verdict)] += 1
+        if verdict is not Verdict.START:
+            self.in_time.add(verdict is Verdict.IN_TIME)
         if verdict in (Verdict.LATE, Verdict.SAFE):
             self.counters["deadline_misses"] += 1
         if verdict is Verdict.SAFE:
@@ -258,7 +263,7 @@ class DriveNode(ServoNode):
             self.maybe_publish_diagnostics(now)
 
     def status(self) -> tuple[int, str]:
-        """ERROR for a plant fault or two publishers, WARN in the safe state, OK otherwise."""
+        """ERROR for a plant fault or two sources, WARN in the safe state, else the last second's in-time level."""
         if self.plant_fault is not None:
             return 2, f"{PLANT_FAULT}: {self.plant_fault}"
         if self.two_sources:
@@ -269,7 +274,15 @@ class DriveNode(ServoNode):
             return 2, f"{self.publishers_on_state} publishers on drive/state"
         if self.safe:
             return 1, "SAFE STATE: 0 V, no fresh command"
-        return 0, "running"
+        level, line = self.in_time.level(), self.in_time.describe()
+        said = self.in_time.changed()  # said once per change (one call site per severity)
+        if said == 2:
+            self.get_logger().error(line)
+        elif said == 1:
+            self.get_logger().warning(line)
+        elif said == 0:
+            self.get_logger().info(line)
+        return (level, line) if level else (0, "running")
 
     def extra_values(self) -> dict[str, str]:
         """Drive state for diagnostics."""

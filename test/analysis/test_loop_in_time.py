@@ -1,4 +1,4 @@
-"""The in-time fraction: the drive's tick counters, and what `dc-servo analyze` reports from a bag's diagnostics."""
+"""The in-time fraction: the drive's tick counters, its last-second window, and what `dc-servo analyze` reports."""
 
 from __future__ import annotations
 
@@ -10,7 +10,15 @@ import numpy as np
 from dc_servo_friction.analysis.report import loop_statistics
 from dc_servo_friction.bag.records import DiagnosticSample
 from dc_servo_friction.bag.run_data import RunData
-from dc_servo_friction.core.timing import CommandLatch, Verdict, in_time_fraction, tick_key
+from dc_servo_friction.core.timing import (
+    REMEDIES,
+    CommandLatch,
+    InTimeWindow,
+    Verdict,
+    in_time_fraction,
+    remedies,
+    tick_key,
+)
 
 
 def test_in_time_fraction_counts_every_tick_after_sample_0() -> None:
@@ -26,6 +34,37 @@ def test_in_time_fraction_counts_every_tick_after_sample_0() -> None:
     assert counts == {"ticks_start": 1, "ticks_in_time": 5, "ticks_late": 2, "ticks_safe": 2, "ticks_blocked": 1}
     assert in_time_fraction(counts) == 5 / 10
     assert math.isnan(in_time_fraction({"ticks_start": 1}))
+
+
+def test_the_window_keeps_the_last_n_ticks_and_says_each_level_change_once() -> None:
+    w = InTimeWindow(100)
+    assert (w.fraction, w.level(), w.changed()) == (1.0, 0, None)
+    for _ in range(100):
+        w.add(True)
+    for _ in range(5):
+        w.add(False)
+    assert (w.fraction, w.level()) == (0.95, 1)
+    assert w.changed() == 1
+    assert w.changed() is None
+    assert "misses its deadlines" in w.describe()
+    assert "lock-step" in w.describe()
+    for _ in range(10):
+        w.add(False)
+    assert (w.fraction, w.level(), w.changed()) == (0.85, 2, 2)
+    for _ in range(100):
+        w.add(True)  # older ticks leave the window
+    assert (w.fraction, w.changed()) == (1.0, 0)
+    assert w.describe() == "100.0 % of the last second's periods in time"
+
+
+def test_a_node_with_real_time_priority_is_not_told_to_take_it() -> None:
+    assert remedies(0) == REMEDIES
+    assert remedies(20) == REMEDIES[1:]
+    assert "priority" in REMEDIES[0]
+    assert not any("priority" in r for r in remedies(20))
+    w = InTimeWindow(10, remedies(20))
+    w.add(False)
+    assert "priority" not in w.describe()
 
 
 def _run(diagnostics: list[DiagnosticSample]) -> RunData:

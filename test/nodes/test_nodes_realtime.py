@@ -187,11 +187,15 @@ def test_a_realtime_run_delivers_every_sample_on_every_topic(tmp_path: Path) -> 
         assert got >= n - skipped, f"{got} of {n} drive samples, {skipped} periods skipped"
         assert got >= 0.8 * n, f"{got} of {n} drive samples ({skipped} skipped: machine overloaded?)"
         assert ks["drive/friction"] == ks["drive/state"]
-        assert len(ks["drive/command"]) >= got - 2  # every published sample is answered
+        answered = len(ks["drive/command"])
         assert ks["controller/compensation"] == ks["drive/command"]
         # Enough samples for the drive's timing report below (it counts every sample it ran).
         probe.wait_for(lambda: min(len(rec["drive/state"]), len(rec["drive/command"])) > n, WAIT_S, f"{n} samples")
         loop.stop_all_exit_0()
+    # Every published sample is answered, but those the controller never took (gap_samples: periods the
+    # drive skipped, and samples replaced in its keep-last STATE_DEPTH drive/state while it lagged).
+    gaps = int(loop.nodes["controller"].timing_report()["counters"].get("gap_samples", 0))
+    assert answered >= got - 2 - gaps, f"{answered} answers of {got} drive samples, {gaps} not taken"
     rep = drive.timing_report()
     assert rep["samples"] > n
     assert rep["command_latency_s"]["n"] > 0.9 * n
