@@ -233,7 +233,7 @@ class ControllerNode(ServoNode):
         th, w, i, applied = sample
         r, _ = reference_at(self.traj, k)
         mw, mi = model if model is not None else (None, None)
-        if k > self.stepped_k + 1:  # not taken: periods the drive skipped, or replaced in the shallow history
+        if k > self.stepped_k + 1:  # not taken: before this controller began, skipped by the drive, or replaced
             self.count("gap_samples", k - self.stepped_k - 1)
         if resumes_after(self.stepped_k, k, self.dt_s, self._command_timeout_s):
             self.ctrl.resume(r, th, w, i, applied, mw, mi)

@@ -192,8 +192,8 @@ def test_a_realtime_run_delivers_every_sample_on_every_topic(tmp_path: Path) -> 
         # Enough samples for the drive's timing report below (it counts every sample it ran).
         probe.wait_for(lambda: min(len(rec["drive/state"]), len(rec["drive/command"])) > n, WAIT_S, f"{n} samples")
         loop.stop_all_exit_0()
-    # Every published sample is answered, but those the controller never took (gap_samples: periods the
-    # drive skipped, and samples replaced in its keep-last STATE_DEPTH drive/state while it lagged).
+    # Every published sample is answered, but those the controller never took (gap_samples: samples before
+    # it began, periods the drive skipped, and samples replaced in its keep-last STATE_DEPTH drive/state).
     gaps = int(loop.nodes["controller"].timing_report()["counters"].get("gap_samples", 0))
     assert answered >= got - 2 - gaps, f"{answered} answers of {got} drive samples, {gaps} not taken"
     rep = drive.timing_report()
