@@ -1,6 +1,10 @@
 """The topic contract between the nodes, the recorder and the analysis tools (no rclpy import).
 
-Every topic carries messages stamped with the sample time t_k they belong to. JointState topics
+Every topic carries messages stamped with the time of the sample they belong to: header stamp =
+epoch + t_k, with t_k = k dt the sample time and the epoch the ROS time of the drive's sample 0, which
+the drive publishes on ``drive/epoch`` (:func:`sample_time_ns`). In real time the epoch is the drive's
+clock when its loop started, so stamps are ROS time; in lock-step it is 0, so stamps are the simulation
+time that ``/clock`` carries. The sample index is k = round((stamp - epoch) / dt). JointState topics
 name one joint, :data:`JOINT_NAME`. Names are relative, so ``--ros-args -r __ns:=/axis1`` runs a
 second axis; the exceptions are :data:`ABSOLUTE_TOPICS` (``/clock``, ``/diagnostics``), which ROS tools
 expect at the root whatever the node's namespace (a diagnostics status names its node fully qualified,
@@ -93,6 +97,14 @@ class Topic:
 JOINT_STATE = "sensor_msgs/msg/JointState"
 DIAGNOSTIC_ARRAY = "diagnostic_msgs/msg/DiagnosticArray"
 CLOCK = "rosgraph_msgs/msg/Clock"
+TIME = "builtin_interfaces/msg/Time"
+#: The topic of the drive's epoch (latched: reliable, transient local, keep-last 1).
+EPOCH_TOPIC = "drive/epoch"
+
+
+def sample_time_ns(stamp_ns: int, epoch_ns: int) -> int:
+    """Sample time t_k [ns] of a header stamp [ns], given the drive's epoch [ns] (see the module docstring)."""
+    return stamp_ns - epoch_ns
 
 TOPICS: tuple[Topic, ...] = (
     Topic("reference", JOINT_STATE, "position = theta_ref [rad], velocity = omega_ref [rad/s]"),
@@ -117,6 +129,11 @@ TOPICS: tuple[Topic, ...] = (
         "per node, 1 Hz: rate, jitter, misses, latency, stale, rejected",
     ),
     Topic("clock", CLOCK, "simulation time in lock-step mode"),
+    Topic(
+        EPOCH_TOPIC,
+        TIME,
+        "ROS time of the drive's sample 0 (0 in lock-step): a stamp is epoch + k dt; latched",
+    ),
 )
 
 TOPIC_BY_NAME: dict[str, Topic] = {t.name: t for t in TOPICS}

@@ -72,6 +72,30 @@ def mcap_records(path: Path) -> tuple[dict[str, list[Any]], dict[str, str]]:
     return out, types
 
 
+def mcap_times(path: Path) -> dict[str, Any]:
+    """Per topic of an MCAP file, with Foxglove's ``mcap`` reader: arrays of log time, publish time and stamp [ns].
+
+    The stamp is the message's header stamp (``/drive/epoch``: the time it carries), decoded by
+    ``mcap_ros2``. Returns ``{topic: {"log": ..., "publish": ..., "stamp": ...}}`` of int64 arrays.
+    """
+    import numpy as np
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    rows: dict[str, list[tuple[int, int, int]]] = {}
+    with path.open("rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        for _, channel, message, decoded in reader.iter_decoded_messages(log_time_order=False):
+            t = getattr(decoded, "header", None)
+            t = t.stamp if t is not None else getattr(decoded, "clock", decoded)
+            stamp = t.sec * 1_000_000_000 + t.nanosec
+            rows.setdefault(channel.topic, []).append((message.log_time, message.publish_time, stamp))
+    return {
+        topic: dict(zip(("log", "publish", "stamp"), np.array(r, dtype=np.int64).T, strict=True))
+        for topic, r in rows.items()
+    }
+
+
 class _Cdr:
     """Little-endian CDR reader with alignment relative to the end of the 4-byte encapsulation header."""
 

@@ -18,7 +18,7 @@ Modules, each importing only those listed before it (the package is acyclic):
 
 Layout (topic names as in :mod:`dc_servo_friction.contract`, absolute in the bag, optionally under
 a namespace such as ``/axis1``). Every JointState names one joint, ``motor``, and its
-``header.stamp`` is the sample time t_k it belongs to:
+``header.stamp`` is epoch + t_k, t_k the time of the sample it belongs to (the contract):
 
 =========================== ============================================================
 topic                       fields
@@ -32,12 +32,16 @@ topic                       fields
 ``controller/compensation`` effort = u_comp [V], position = tracking error [rad]
 ``diagnostics``             DiagnosticArray, key/value pairs per node (ROS runs only)
 ``clock``                   rosgraph_msgs/Clock = t_k (offline and lock-step runs)
+``drive/epoch``             builtin_interfaces/Time: the stamp of sample 0 (ROS runs)
 =========================== ============================================================
 
-Stamps are integer nanoseconds, t_k = round(k * dt * 1e9) (:func:`dc_servo_friction.core.timing.stamp_ns`,
-the rule the drive node stamps with), so sample times round-trip exactly. Offline bags and ROS
-runs both start at t_0 = 0; in an offline bag the log time of each message equals its stamp, in a
-recorder bag it is the wall-clock receive time.
+Stamps are integer nanoseconds, epoch + t_k with t_k = round(k * dt * 1e9)
+(:func:`dc_servo_friction.core.timing.stamp_ns`, the rule the drive node stamps with), so sample times
+round-trip exactly. The epoch is 0 in offline and lock-step runs and the ROS time of sample 0 in
+real-time runs; the analysis counts time from it (:func:`.align.read_bag`). In an offline bag the log
+time of each message equals its stamp; in a recorder bag it is the receive time on the recorder's ROS
+clock (simulation time in lock-step), so log times and stamps share one time base. Bags name
+``ros_distro: jazzy`` and, in MCAP, the sender's stamp as publish time (:mod:`.jazzy`).
 
 The bag metadata ``custom_data`` (string values; JSON where structured) holds what is needed to
 reproduce the run; the same dict is also written at the start of the recording to

@@ -14,12 +14,18 @@ from pathlib import Path
 
 import numpy as np
 
-from dc_servo_friction.bag.codec import JOINT_FIELDS, JointStateCodec, decode_clock, decode_diagnostics
+from dc_servo_friction.bag.codec import (
+    JOINT_FIELDS,
+    JointStateCodec,
+    decode_clock,
+    decode_diagnostics,
+    leading_stamp_ns,
+)
 from dc_servo_friction.bag.errors import BagError
 from dc_servo_friction.bag.reader import read_raw, resolve_bag
 from dc_servo_friction.bag.records import RawBag, TopicSummary
 from dc_servo_friction.bag.run_data import RunData
-from dc_servo_friction.contract import ABSOLUTE_TOPICS, JOINT_TOPICS, TOPIC_BY_NAME
+from dc_servo_friction.contract import ABSOLUTE_TOPICS, EPOCH_TOPIC, JOINT_TOPICS, TOPIC_BY_NAME
 
 #: Aligned signal -> (contract topic, JointState field). Names as in core.engine.SIGNALS.
 SIGNAL_SOURCES: dict[str, tuple[str, str]] = {
@@ -137,7 +143,8 @@ def _assemble(
         warnings.append(
             f"drive/state: {base_raw.size - base.size} duplicate stamps (the last message of a stamp is used)"
         )
-    origin = _origin(raw.custom, base)
+    epochs = raw.messages.get(by_contract.get(EPOCH_TOPIC, ""), [])
+    origin = _origin(raw.custom, base, [leading_stamp_ns(d, 0) for _, d in epochs])
     signals: dict[str, np.ndarray] = {"t": (base - origin).astype(np.float64) / 1.0e9}
     receive: dict[str, np.ndarray] = {}
     for topic, (stamps, values, logs) in decoded.items():
@@ -179,7 +186,10 @@ def _assemble(
     )
 
 
-def _origin(custom: Mapping[str, str], base: np.ndarray) -> int:
+def _origin(custom: Mapping[str, str], base: np.ndarray, epochs: Sequence[int]) -> int:
+    """Stamp of sample 0 [ns]: the drive's first epoch (contract), else custom_data's, else the first stamp."""
+    if epochs:
+        return int(epochs[0])
     text = custom.get("stamp_origin_ns")
     if text is not None:
         with contextlib.suppress(ValueError):

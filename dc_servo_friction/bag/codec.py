@@ -24,6 +24,22 @@ if TYPE_CHECKING:
 
 #: The value fields of a JointState, in the order :meth:`JointStateCodec.decode` returns them.
 JOINT_FIELDS: tuple[str, ...] = ("position", "velocity", "effort")
+_TIME_LE = struct.Struct("<iI")
+_TIME_BE = struct.Struct(">iI")
+
+
+def leading_stamp_ns(data: bytes | memoryview, default: int) -> int:
+    """The ``builtin_interfaces/Time`` that a serialized message begins with [ns], else ``default``.
+
+    Args:
+        data: CDR bytes: a 4-byte encapsulation header (little or big endian), then ``int32 sec`` and
+            ``uint32 nanosec``.
+        default: Returned for bytes too short to hold a stamp.
+    """
+    if len(data) < 12:
+        return default
+    sec, nanosec = (_TIME_LE if data[1] & 1 else _TIME_BE).unpack_from(data, 4)
+    return int(sec) * 1_000_000_000 + int(nanosec)
 
 
 def split_ns(stamp_ns: int) -> tuple[int, int]:
@@ -134,10 +150,7 @@ def encode_clock(stamp_ns: int) -> bytes:
 
 def decode_clock(data: bytes) -> int:
     """Stamp [ns] of a rosgraph_msgs/Clock in CDR; -1 if the bytes are too short."""
-    if len(data) >= 12:
-        sec, nsec = struct.unpack_from("<iI", data, 4)
-        return int(sec) * 1_000_000_000 + int(nsec)
-    return -1
+    return leading_stamp_ns(data, -1)
 
 
 def decode_diagnostics(bag: Path, msgs: Sequence[tuple[int, bytes]]) -> list[DiagnosticSample]:

@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import contextlib
 import sqlite3
-import struct
 import threading
 import time
 from collections import deque
@@ -35,6 +34,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from dc_servo_friction.bag.codec import leading_stamp_ns
 from dc_servo_friction.bag.errors import BagError
 from dc_servo_friction.bag.metadata import write_sidecar
 from dc_servo_friction.bag.writer import add_contract_connection, check_output_path, flush_writer, open_writer
@@ -96,8 +96,6 @@ class RecorderStats:
 
 #: Types whose CDR starts with a std_msgs/Header (stamp first), so gaps in k = stamp / dt can be counted.
 STAMPED_TYPES = frozenset({"sensor_msgs/msg/JointState"})
-_STAMP_LE = struct.Struct("<iI")
-_STAMP_BE = struct.Struct(">iI")
 
 
 class GapCounter:
@@ -116,19 +114,12 @@ class GapCounter:
         self.last_k: dict[str, int] = {}
         self.lost: dict[str, int] = {}
 
-    @staticmethod
-    def stamp_ns(cdr: bytes) -> int:
-        """header.stamp [ns] of a serialised stamped message (CDR encapsulation header, then sec, nanosec)."""
-        unpack = _STAMP_LE if cdr[1] & 1 else _STAMP_BE
-        sec, nanosec = unpack.unpack_from(cdr, 4)
-        return int(sec) * 1_000_000_000 + int(nanosec)
-
     def observe(self, topic: str, cdr: bytes) -> None:
         """Account for one message; a jump of the sample index by more than one counts the gap as missing.
 
         A stamp at or before the last one (a restarted drive, a replayed sample) restarts the stream.
         """
-        k = (self.stamp_ns(cdr) + self.period_ns // 2) // self.period_ns
+        k = (leading_stamp_ns(cdr, 0) + self.period_ns // 2) // self.period_ns
         last = self.last_k.get(topic)
         if last is not None and k > last + 1:
             self.lost[topic] = self.lost.get(topic, 0) + (k - last - 1)

@@ -44,7 +44,7 @@ def check_output_path(path: Path) -> None:
 
 
 def open_writer(path: str | Path, storage: str = "mcap") -> Writer:
-    """Create and open a rosbag2 version 9 writer at a new path.
+    """Create and open a rosbag2 version 9 writer at a new path (:class:`~dc_servo_friction.bag.jazzy.JazzyWriter`).
 
     Args:
         path: Bag directory to create (must not exist).
@@ -53,7 +53,9 @@ def open_writer(path: str | Path, storage: str = "mcap") -> Writer:
     Raises:
         BagError: Existing path, unknown storage or an OS error.
     """
-    from rosbags.rosbag2 import StoragePlugin, Writer, WriterError
+    from rosbags.rosbag2 import StoragePlugin, WriterError
+
+    from dc_servo_friction.bag.jazzy import JazzyWriter
 
     bag = Path(path)
     if storage not in STORAGES:
@@ -61,7 +63,7 @@ def open_writer(path: str | Path, storage: str = "mcap") -> Writer:
         raise BagError(msg)
     check_output_path(bag)
     plugin = StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3
-    writer = Writer(bag, version=9, storage_plugin=plugin)
+    writer = JazzyWriter(bag, version=9, storage_plugin=plugin)
     try:
         writer.open()
     except (WriterError, OSError, sqlite3.Error) as exc:

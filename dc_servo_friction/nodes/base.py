@@ -13,6 +13,7 @@ import time
 from collections.abc import Callable, Mapping
 from typing import TYPE_CHECKING, Any
 
+from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
@@ -22,11 +23,26 @@ from rclpy.serialization import deserialize_message
 from rclpy.subscription import Subscription
 from sensor_msgs.msg import JointState
 
-from dc_servo_friction.contract import DRIVE_STATE_LONGEST, JOINT_STATE_FIELDS, timing_report_line, topic_path
+from dc_servo_friction.contract import (
+    DRIVE_STATE_LONGEST,
+    EPOCH_TOPIC,
+    JOINT_STATE_FIELDS,
+    sample_time_ns,
+    timing_report_line,
+    topic_path,
+)
 from dc_servo_friction.core.params import Config
 from dc_servo_friction.core.schema import SPECS, ConfigError, Value, keys_for_node, owned_keys
 from dc_servo_friction.core.timing import NS_PER_S, Gate, StampGate, Stats, TimingParams
-from dc_servo_friction.nodes.messages import MAX_JOINT_STATE_BYTES, check_joint_state, data_qos, stamp_of
+from dc_servo_friction.nodes.messages import (
+    MAX_JOINT_STATE_BYTES,
+    check_joint_state,
+    data_qos,
+    epoch_qos,
+    set_stamp,
+    stamp_of,
+    time_ns,
+)
 from dc_servo_friction.nodes.owner import OwnerFollow
 from dc_servo_friction.nodes.parameters import changed_values, descriptor, start_values
 from dc_servo_friction.nodes.peers import subscribed_nodes
@@ -46,6 +62,8 @@ class ServoNode(Node):
         values: The node's parameter values by key (exactly :func:`keys_for_node` of its name).
         config: The experiment Config of those values (other keys at their defaults: unused).
         timing: The typed ``timing.*`` values, rebuilt after every accepted change.
+        epoch_ns: ROS time of the drive's sample 0 [ns]: a header stamp is epoch + t_k (contract).
+            0 in lock-step; in real time the drive's, from ``drive/epoch`` (None until it arrived).
     """
 
     #: Executor of the process: "events" (EventsExecutor) or "waitset" (see nodes.process).
@@ -64,6 +82,7 @@ class ServoNode(Node):
         self.values = start_values(keys_for_node(name), overrides)
         self.config = Config.from_values(self.values)
         self.timing = TimingParams.from_values(self.values)
+        self.epoch_ns: int | None = 0 if self.timing.lockstep else None
         for key, value in self.values.items():
             self.declare_parameter(key, value, descriptor(SPECS[key]), ignore_override=True)
         self._pending: dict[str, Value] | None = None
@@ -179,6 +198,30 @@ class ServoNode(Node):
             return now
         return last_ns
 
+    # ---- stamps -----------------------------------------------------------------------------
+    def follow_epoch(self) -> None:
+        """Real time: take the epoch of the stamps from ``drive/epoch`` (a new epoch: the drive restarted)."""
+        if not self.timing.lockstep:
+            self._epoch_sub = self.create_subscription(Time, EPOCH_TOPIC, self._on_epoch, epoch_qos())
+
+    def _on_epoch(self, msg: Time) -> None:
+        epoch = time_ns(msg)
+        if epoch != self.epoch_ns:
+            self.epoch_ns = epoch
+            self.get_logger().info(f"drive epoch {epoch} ns: sample k is stamped epoch + k dt")
+            self.on_epoch()
+
+    def on_epoch(self) -> None:
+        """Called when the epoch arrived or changed (subclasses)."""
+
+    def sample_stamp(self, msg: Any) -> int | None:
+        """Sample time t_k [ns] of ``msg``'s header stamp; None while the epoch is unknown."""
+        return None if self.epoch_ns is None else sample_time_ns(stamp_of(msg), self.epoch_ns)
+
+    def put_stamp(self, msg: Any, t_ns: int) -> None:
+        """Stamp ``msg`` for sample time ``t_ns`` [ns]: epoch + t_k."""
+        set_stamp(msg, (self.epoch_ns or 0) + t_ns)
+
     # ---- inputs -----------------------------------------------------------------------------
     def accept_drive_state(self, msg: JointState, gate: StampGate) -> tuple[int, Gate] | None:
         """Validate one drive/state message (fields, then stamp); drop and count it if it is bad.
@@ -188,25 +231,29 @@ class ServoNode(Node):
         :meth:`on_duplicate`.
 
         Returns:
-            (stamp [ns], verdict OK or RESTART) for a usable sample, else None (already rejected).
+            (sample time t_k [ns], verdict OK or RESTART) for a usable sample, else None (already
+            rejected).
         """
         reason = check_joint_state(msg, JOINT_STATE_FIELDS, DRIVE_STATE_LONGEST)
         if reason is not None:
             self.reject("drive/state", reason)
             return None
-        stamp = stamp_of(msg)
+        stamp = self.sample_stamp(msg)
+        if stamp is None:
+            self.reject("drive/state", f"epoch: no {EPOCH_TOPIC} received yet, so the stamp names no sample")
+            return None
         verdict = gate.check(stamp)
         if verdict is Gate.DUPLICATE:
             self.count("duplicates")
             self.on_duplicate(stamp)
             return None
         if verdict is Gate.PAST or verdict is Gate.FUTURE:
-            self.reject("drive/state", f"{verdict.value}: stamp {stamp} ns, newest accepted {gate.last_ns} ns")
+            self.reject("drive/state", f"{verdict.value}: sample time {stamp} ns, newest accepted {gate.last_ns} ns")
             return None
         return stamp, verdict
 
     def on_duplicate(self, stamp: int) -> None:
-        """A drive/state sample stamped ``stamp`` [ns] arrived again (subclasses may answer it again)."""
+        """The drive/state sample of sample time ``stamp`` [ns] arrived again (subclasses may answer it again)."""
 
     def subscribe_joint_states(
         self, topic: str, callback: Callable[[JointState], None], qos: QoSProfile

@@ -52,7 +52,7 @@ from dc_servo_friction.core.schedule import GainDecision, without_gain_choice
 from dc_servo_friction.core.schema import ConfigError
 from dc_servo_friction.core.timing import NS_PER_S, Gate, StampGate, sample_of
 from dc_servo_friction.nodes.base import ServoNode
-from dc_servo_friction.nodes.messages import check_joint_state, data_qos, joint_state, set_stamp, stamp_of, state_qos
+from dc_servo_friction.nodes.messages import check_joint_state, data_qos, joint_state, stamp_of, state_qos
 from dc_servo_friction.nodes.process import StopFlag, run_node, spin_batch
 
 #: Lock-step: how long [s] a fresh controller waits for sample 0 before it answers a later first sample.
@@ -75,6 +75,7 @@ class ControllerNode(ServoNode):
         self.lockstep = self.timing.lockstep
         self.pub_cmd = self.data_publisher(JointState, "drive/command")
         self.pub_comp = self.data_publisher(JointState, "controller/compensation")
+        self.follow_epoch()
         self.sub_state: Any = None
         self.sub_model: Any = None
         self._cmd_msg = joint_state()
@@ -152,7 +153,9 @@ class ControllerNode(ServoNode):
         if reason is not None:
             self.reject("model/state", reason)
             return
-        stamp = stamp_of(msg)
+        stamp = self.sample_stamp(msg)
+        if stamp is None:
+            return  # no epoch yet: no drive sample was accepted either
         k = sample_of(stamp, self.dt_s)
         if stamp < 0 or (self.last_k >= 0 and (k - self.last_k) * self.dt_s > self.timing.stamp_tolerance):
             self.reject("model/state", f"future: stamp {stamp} ns too far from the drive's sample {self.last_k}")
@@ -165,7 +168,7 @@ class ControllerNode(ServoNode):
 
     def on_duplicate(self, stamp: int) -> None:
         """A re-offered drive sample that was answered already: answer it again (the answer may be the lost part)."""
-        if self.samples > 0 and stamp_of(self._cmd_msg) == stamp:
+        if self.samples > 0 and self.sample_stamp(self._cmd_msg) == stamp:
             self.pub_cmd.publish(self._cmd_msg)
             self.count("answered_again")
 
@@ -178,7 +181,7 @@ class ControllerNode(ServoNode):
         """
         if not self.lockstep or self.last_k >= 0 or check_joint_state(msg, JOINT_STATE_FIELDS) is not None:
             return False
-        k = sample_of(stamp_of(msg), self.dt_s)
+        k = sample_of(stamp_of(msg), self.dt_s)  # lock-step: the epoch is 0
         if k <= 0:
             return False
         if self._first_drop_ns is None:
@@ -244,12 +247,12 @@ class ControllerNode(ServoNode):
         self.stepped_k = k
         out = self.ctrl.step(r, th, w, i, mw, mi, applied=applied)
         m = self._cmd_msg
-        set_stamp(m, stamp)
+        self.put_stamp(m, stamp)
         m.effort = [out.voltage]
         self.pub_cmd.publish(m)
         self.stat("compute_latency").add((time.monotonic_ns() - t_recv) / NS_PER_S)
         c = self._comp_msg
-        set_stamp(c, stamp)
+        self.put_stamp(c, stamp)
         c.position, c.effort = [out.error], [out.u_comp]
         self.pub_comp.publish(c)
         self.samples += 1

@@ -1,10 +1,12 @@
 """The `drive` node: the simulated DC drive with LuGre friction (core.drive.DcDrive) on ROS topics.
 
-Sample k (stamp t_k = k dt) is published on ``drive/state`` at t_k, with the voltage the plant
-applied over [t_k-1, t_k] as its second effort entry (contract.DRIVE_STATE_EFFORT); the plant then
-integrates [t_k, t_k+1] with the command answering sample k-1 held (core.engine's one period of computation
-delay; the command latch is core.timing.CommandLatch). ``drive/friction`` carries the mean
-friction torque over that period, stamped t_k (the simulated truth, for analysis only).
+Sample k (sample time t_k = k dt, stamped epoch + t_k) is published on ``drive/state`` at t_k, with
+the voltage the plant applied over [t_k-1, t_k] as its second effort entry
+(contract.DRIVE_STATE_EFFORT); the plant then integrates [t_k, t_k+1] with the command answering
+sample k-1 held (core.engine's one period of computation delay; the command latch is
+core.timing.CommandLatch). ``drive/friction`` carries the mean friction torque over that period
+(the simulated truth, for analysis only). The epoch, latched on ``drive/epoch`` before sample 0, is
+0 in lock-step (simulation time) and the ROS time of sample 0 in real time (contract).
 
 * ``timing.mode = lockstep``: the drive integrates a period only once the command answering k-1
   has arrived, so the run is deterministic and equals the offline engine. Two samples are in
@@ -53,10 +55,11 @@ import time
 from collections import deque
 from typing import Any
 
+from builtin_interfaces.msg import Time
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
-from dc_servo_friction.contract import DRIVE_STARTED, EXIT_PLANT_FAULT, PLANT_FAULT
+from dc_servo_friction.contract import DRIVE_STARTED, EPOCH_TOPIC, EXIT_PLANT_FAULT, PLANT_FAULT
 from dc_servo_friction.core.drive import DcDrive
 from dc_servo_friction.core.params import Config
 from dc_servo_friction.core.sources import SourceGuard
@@ -73,7 +76,7 @@ from dc_servo_friction.core.timing import (
     tick_key,
 )
 from dc_servo_friction.nodes.base import ServoNode
-from dc_servo_friction.nodes.messages import check_joint_state, input_qos, joint_state, set_stamp, stamp_of
+from dc_servo_friction.nodes.messages import check_joint_state, epoch_qos, input_qos, joint_state, stamp_of
 from dc_servo_friction.nodes.peers import missing, publishing_nodes, subscribed_nodes
 from dc_servo_friction.nodes.process import StopFlag, run_node
 
@@ -81,6 +84,8 @@ _RING = 4096  # publish times kept for the command latency (4 s at 1 kHz)
 #: Lock-step: an unanswered sample is offered again after this long [s]. Long against a normal answer
 #: (sub-millisecond), so a loaded run rarely repeats one; short against a person starting nodes by hand.
 REOFFER_S = 0.5
+#: Real time: the epoch (ROS time of sample 0) is a whole multiple of this [ns], so stamps read plainly.
+EPOCH_QUANTUM_NS = 1_000_000
 
 
 class DriveNode(ServoNode):
@@ -99,6 +104,7 @@ class DriveNode(ServoNode):
         self.pub_state = self.data_publisher(JointState, "drive/state")
         self.pub_friction = self.data_publisher(JointState, "drive/friction")
         self.pub_clock = self.create_publisher(Clock, "/clock", 10) if self.lockstep else None
+        self.pub_epoch = self.create_publisher(Time, EPOCH_TOPIC, epoch_qos())
         self.sub_cmd = self.subscribe_joint_states("drive/command", self._on_command, input_qos())
         self._state_msg = joint_state()
         self._friction_msg = joint_state()
@@ -143,9 +149,9 @@ class DriveNode(ServoNode):
         if reason is not None:
             self.reject("drive/command", reason)
             return
-        stamp = stamp_of(msg)
-        if not is_sample_stamp(stamp, self.dt_s):
-            self.reject("drive/command", f"stamp: {stamp} ns is not a sample instant k*dt")
+        stamp = self.sample_stamp(msg)
+        if stamp is None or not is_sample_stamp(stamp, self.dt_s):
+            self.reject("drive/command", f"stamp: {stamp_of(msg)} ns is not a sample instant epoch + k*dt")
             return
         j = sample_of(stamp, self.dt_s)
         if j > self.published:
@@ -168,7 +174,7 @@ class DriveNode(ServoNode):
     def _publish_state(self, k: int) -> None:
         p = self.plant
         m = self._state_msg
-        set_stamp(m, stamp_ns(k, self.dt_s))
+        self.put_stamp(m, stamp_ns(k, self.dt_s))
         m.position, m.velocity, m.effort = [p.theta], [p.omega], [p.current, p.applied_voltage]
         self._pub_ns[k % _RING] = time.monotonic_ns()
         self.published = k
@@ -182,14 +188,14 @@ class DriveNode(ServoNode):
         m = joint_state()
         for k, theta, omega, current, applied in self._in_flight:
             if k > answered:
-                set_stamp(m, stamp_ns(k, self.dt_s))
+                self.put_stamp(m, stamp_ns(k, self.dt_s))
                 m.position, m.velocity, m.effort = [theta], [omega], [current, applied]
                 self.pub_state.publish(m)
                 self.count("reoffered_samples")
 
     def _publish_friction(self, k: int) -> None:
         m = self._friction_msg
-        set_stamp(m, stamp_ns(k, self.dt_s))
+        self.put_stamp(m, stamp_ns(k, self.dt_s))
         m.effort = [self.plant.friction_torque]
         self.pub_friction.publish(m)
 
@@ -363,9 +369,23 @@ class DriveNode(ServoNode):
             self._run_realtime(executor, stop)
         return EXIT_PLANT_FAULT if self.plant_fault is not None else 0
 
+    def _publish_epoch(self, epoch_ns: int) -> None:
+        """Stamp from now on with ``epoch_ns`` (ROS time of sample 0 [ns]) and latch it on drive/epoch."""
+        self.epoch_ns = epoch_ns
+        sec, nanosec = divmod(epoch_ns, NS_PER_S)
+        self.pub_epoch.publish(Time(sec=sec, nanosec=nanosec))
+
+    def _realtime_epoch(self) -> int:
+        """Real time: publish the epoch, a whole ms of ROS time about 10 ms ahead; return it on the monotonic clock."""
+        ros_now, mono_now = self.get_clock().now().nanoseconds, time.monotonic_ns()
+        epoch = -(-(ros_now + NS_PER_S // 100) // EPOCH_QUANTUM_NS) * EPOCH_QUANTUM_NS
+        self._publish_epoch(epoch)
+        return mono_now + epoch - ros_now
+
     def _run_lockstep(self, executor: Any, stop: StopFlag) -> None:
         spin = executor.spin_once
         divider = self.timing.clock_divider
+        self._publish_epoch(0)  # the simulation time: stamps are what /clock says
         self._publish_state(0)
         k = 0
         while not stop:
@@ -405,7 +425,7 @@ class DriveNode(ServoNode):
         # Non-critical work of sample k (friction, diagnostics) waits until the command answering k
         # is in, or until this long before the next deadline: it never delays the round trip.
         late_work_ns = busy_ns + int(0.3 * dt_s * NS_PER_S)
-        sched = Schedule(time.monotonic_ns() + int(0.01 * NS_PER_S), dt_s)
+        sched = Schedule(self._realtime_epoch(), dt_s)
         jitter = self.stat("jitter")
         k = 0
         chores = -1  # sample whose friction is still to publish

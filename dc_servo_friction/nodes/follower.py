@@ -57,6 +57,7 @@ class FollowerNode(ServoNode):
         super().__init__(name)
         self.sub_state: Any = None
         self.last_k = -1
+        self.follow_epoch()
         self._last_state_ns = time.monotonic_ns()
         realtime = not self.timing.lockstep
         self.defer_ns = int(self.timing.phase * self.config.control.dt_s * NS_PER_S) if realtime else 0

@@ -71,15 +71,29 @@ def state_qos() -> QoSProfile:
     return _reliable(STATE_DEPTH)
 
 
+def epoch_qos() -> QoSProfile:
+    """QoS of ``drive/epoch``: reliable, transient local, keep-last 1 (a late reader gets the epoch at once)."""
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST,
+        depth=1,
+        reliability=ReliabilityPolicy.RELIABLE,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL,
+    )
+
+
 def newest_qos() -> QoSProfile:
     """QoS of a follower's ``drive/state`` subscription: reliable, volatile, keep-last 1 (the newest sample)."""
     return _reliable(1)
 
 
+def time_ns(t: Any) -> int:
+    """A ``builtin_interfaces/Time`` in ns."""
+    return int(t.sec) * NS_PER_S + int(t.nanosec)
+
+
 def stamp_of(msg: Any) -> int:
     """Header stamp [ns] of a stamped message."""
-    s = msg.header.stamp
-    return int(s.sec) * NS_PER_S + int(s.nanosec)
+    return time_ns(msg.header.stamp)
 
 
 def set_stamp(msg: Any, stamp: int) -> None:

@@ -36,7 +36,7 @@ from dc_servo_friction.core.params import Config
 from dc_servo_friction.core.reference import reference_at
 from dc_servo_friction.core.timing import stamp_ns
 from dc_servo_friction.nodes.follower import FollowerNode, shed_backlog
-from dc_servo_friction.nodes.messages import joint_state, set_stamp
+from dc_servo_friction.nodes.messages import joint_state
 from dc_servo_friction.nodes.process import run_node
 
 
@@ -51,6 +51,7 @@ class ModelNode(FollowerNode):
         self._state_msg = joint_state()
         self._cmd_msg = joint_state()
         self.lead = self.timing.model_lead
+        self._lead_due = False  # real time: 0..lead still to publish once the epoch is known
 
     def build(self, config: Config) -> None:
         """The no-load loop of ``config`` at sample 0."""
@@ -89,11 +90,11 @@ class ModelNode(FollowerNode):
             s = step.state
             stamp = stamp_ns(j, dt)
             m = self._state_msg
-            set_stamp(m, stamp)
+            self.put_stamp(m, stamp)
             m.position, m.velocity, m.effort = [s.theta], [s.omega], [s.current]
             self.pub_state.publish(m)
             c = self._cmd_msg
-            set_stamp(c, stamp)
+            self.put_stamp(c, stamp)
             c.effort = [step.voltage]
             self.pub_cmd.publish(c)
             self.samples += 1
@@ -139,13 +140,21 @@ class ModelNode(FollowerNode):
         return "no-load loop reset"
 
     def started(self) -> None:
-        """A run starts at sample 0: in real time publish 0..lead now, before the drive's first sample.
+        """A run starts at sample 0: in real time publish 0..lead before the drive's first sample.
 
-        In lock-step they wait for the drive's sample 0 (the controller waits for them there): the
-        drive starts only once every peer is up, so the recorder, whenever it was started, gets them.
+        That is as soon as the drive's epoch is known (its stamps need it), which the drive latches
+        before its sample 0. In lock-step they wait for the drive's sample 0 (the controller waits
+        for them there): the drive starts only once every peer is up, so the recorder, whenever it
+        was started, gets them.
         """
         self.publish_floor = 0
-        if not self.timing.lockstep:
+        self._lead_due = not self.timing.lockstep
+        self.on_epoch()
+
+    def on_epoch(self) -> None:
+        """Real time: publish the first samples once the epoch is known (see :meth:`started`)."""
+        if self._lead_due and self.epoch_ns is not None:
+            self._lead_due = False
             self._advance(self.lead)
 
     def extra_values(self) -> dict[str, str]:

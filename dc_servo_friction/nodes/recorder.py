@@ -7,9 +7,12 @@ absolute: :func:`~dc_servo_friction.contract.topic_path`) with ``raw=True``; eac
 bytes, unchanged, to
 :class:`~dc_servo_friction.bag.recording.BagRecorder`, whose one writer thread owns the
 rosbags writer. Connections are created on a topic's first message, with the type definition of
-the Jazzy typestore and the publishers' offered QoS profiles. The log time of each message is the
-wall-clock receive time (also in lock-step runs, so loop timing can be analysed); the header
-stamps carry the sample time.
+the Jazzy typestore and the publishers' offered QoS profiles. The log time of each message is its
+receive time on the node's ROS clock: the system clock in real time, where the header stamps are
+ROS time too, and the simulation time of ``/clock`` with ``use_sim_time`` (lock-step), where the
+stamps are simulation time; so a bag's log times and stamps share one time base. The MCAP publish
+time is the sender's stamp (:mod:`dc_servo_friction.bag.jazzy`). ``drive/epoch`` is latched: its
+reader is transient local, so the bag has it whenever the recorder starts.
 
 Parameters: the ``recorder.*`` keys of the schema (:mod:`dc_servo_friction.core.schema`; all
 read-only), declared like every node's (:func:`~dc_servo_friction.core.schema.keys_for_node`):
@@ -53,10 +56,10 @@ from rclpy.qos import QoSProfile
 from dc_servo_friction.bag.errors import BagError
 from dc_servo_friction.bag.metadata import custom_data_for, utc_now_iso
 from dc_servo_friction.bag.recording import BagRecorder
-from dc_servo_friction.contract import JOINT_STATE, TOPICS, message_class, topic_path
+from dc_servo_friction.contract import EPOCH_TOPIC, JOINT_STATE, TOPICS, message_class, topic_path
 from dc_servo_friction.core.schema import ConfigError, Value, group_values
 from dc_servo_friction.nodes.base import ServoNode
-from dc_servo_friction.nodes.messages import data_qos
+from dc_servo_friction.nodes.messages import data_qos, epoch_qos
 from dc_servo_friction.nodes.parameters import plain
 from dc_servo_friction.nodes.process import StopFlag, run_node, spin_batch
 
@@ -160,7 +163,7 @@ class RecorderNode(ServoNode):
         for topic in TOPICS:
             name = topic_path(topic.name)
             # Diagnostics and clock too: their publishers keep less, and a deep reader costs nothing.
-            qos = data_qos()
+            qos = epoch_qos() if topic.name == EPOCH_TOPIC else data_qos()
             resolved = self.resolve_topic_name(name)
             callback = self._callback(resolved, topic.type)
             sub = self.create_subscription(message_class(topic.type), resolved, callback, qos, raw=True)
@@ -175,6 +178,8 @@ class RecorderNode(ServoNode):
         known = self._qos_known
         stamped = msgtype == JOINT_STATE
         last_stamp = [b""]
+        clock = self.get_clock()
+        sim_time = bool(self.get_parameter("use_sim_time").value)
 
         def on_message(data: bytes) -> None:
             if stamped:
@@ -185,7 +190,7 @@ class RecorderNode(ServoNode):
                     self.count("duplicates")
                     return
                 last_stamp[0] = stamp
-            now = time.time_ns()
+            now = clock.now().nanoseconds if sim_time else time.time_ns()  # time_ns: the ROS clock, cheaper
             qos = known.get(topic)
             if qos is None:
                 qos = self._offered_qos(topic)

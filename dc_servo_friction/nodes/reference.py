@@ -25,7 +25,7 @@ from sensor_msgs.msg import JointState
 from dc_servo_friction.core.params import Config
 from dc_servo_friction.core.timing import NS_PER_S, stamp_ns
 from dc_servo_friction.nodes.follower import FollowerNode, shed_backlog
-from dc_servo_friction.nodes.messages import joint_state, set_stamp
+from dc_servo_friction.nodes.messages import joint_state
 from dc_servo_friction.nodes.process import run_node
 
 
@@ -66,7 +66,7 @@ class ReferenceNode(FollowerNode):
         self.next = shed_backlog(self, self.next, end, self.max_lag)
         while self.next <= end:
             j = self.next
-            set_stamp(m, stamp_ns(j, self.dt_s))
+            self.put_stamp(m, stamp_ns(j, self.dt_s))
             m.position, m.velocity = [float(pos[j])], [float(vel[j])]
             self.pub.publish(m)
             self.next = j + 1

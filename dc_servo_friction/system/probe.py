@@ -63,6 +63,13 @@ class Probe:
         self.arrivals: dict[str, list[float]] = {}
         self.subscriptions: dict[str, Any] = {}
         self._rt = rt_priority > 0 and _set_scheduler(os.SCHED_FIFO, rt_priority)
+        from builtin_interfaces.msg import Time
+
+        from dc_servo_friction.contract import EPOCH_TOPIC
+        from dc_servo_friction.nodes.messages import epoch_qos
+
+        #: Every drive epoch received (latched: a probe gets the current one whenever it starts).
+        self.epochs = self.record(EPOCH_TOPIC, Time, qos=epoch_qos())
 
     def __enter__(self) -> Probe:
         """Return the probe (closed on exit)."""
@@ -105,14 +112,27 @@ class Probe:
 
     def contract_publishers(self) -> dict[str, Any]:
         """A publisher per contract topic, by topic name (``clock`` publishes on ``/clock``)."""
-        from dc_servo_friction.contract import TOPICS, message_class
+        from dc_servo_friction.contract import EPOCH_TOPIC, TOPICS, message_class
+        from dc_servo_friction.nodes.messages import epoch_qos
 
         pubs = {}
         for t in TOPICS:
             name = "/clock" if t.name == "clock" else t.name
+            if t.name == EPOCH_TOPIC:
+                pubs[t.name] = self.node.create_publisher(message_class(t.type), name, epoch_qos())
+                continue
             depth = DIAGNOSTICS_DEPTH if t.name == "diagnostics" else DEPTH
             pubs[t.name] = self.publisher(name, message_class(t.type), depth)
         return pubs
+
+    def epoch_ns(self) -> int:
+        """The newest drive epoch received [ns] (0, lock-step's, before any)."""
+        return self.epochs[-1].sec * 1_000_000_000 + self.epochs[-1].nanosec if self.epochs else 0
+
+    def sample_stamps(self, msgs: Iterable[Any]) -> list[int]:
+        """Sample times t_k [ns] of stamped messages: their stamps less the newest drive epoch (contract)."""
+        epoch = self.epoch_ns()
+        return [s - epoch for s in stamps_ns(msgs)]
 
     def wait_for(self, predicate: Callable[[], bool], timeout: float, what: str) -> None:
         """Spin until ``predicate()`` holds.

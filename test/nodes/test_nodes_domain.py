@@ -13,25 +13,56 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 pytest.importorskip("rclpy")
 
+from bag_support import mcap_times, storage_file
+
 from dc_servo_friction.bag.align import read_bag
 from dc_servo_friction.contract import DRIVE_STARTED
+from dc_servo_friction.core.schema import SPECS
 from dc_servo_friction.domainlock import claim, holder
 from dc_servo_friction.rosenv import private_domain_id as fresh_domain
 from dc_servo_friction.rosenv import ros_env
 
 FIRST_S = 12.0
+#: The period of `dc-servo run`'s default 1 kHz [ns].
+DT_NS = 1_000_000
 
 
 def _run_cmd(out: Path, *extra: str) -> list[str]:
     return [sys.executable, "-m", "dc_servo_friction.cli.main", "run", "--out", str(out), "--quiet", *extra]
 
 
+def _one_time_base(bag: Path, timing: str, since_ns: int) -> None:
+    """Log times, publish times and stamps of a recorded run share one time base (read with Foxglove's reader).
+
+    Real time: ROS time (the drive's epoch, a whole ms since ``since_ns``; the recorder's clock).
+    Lock-step: simulation time (epoch 0; the recorder's clock follows ``/clock``, published every
+    ``timing.clock_divider`` samples).
+    """
+    times = mcap_times(storage_file(bag))
+    (epoch,) = times["/drive/epoch"]["stamp"].tolist()
+    state = times["/drive/state"]
+    k = (state["stamp"] - epoch) / DT_NS
+    assert np.array_equal(k, np.round(k)) and k.min() >= 0  # the sample index: (stamp - epoch) / dt
+    for topic, t in times.items():
+        assert np.array_equal(t["publish"], t["stamp"]), topic  # the sender's stamp
+    lag = (state["log"] - state["stamp"]) / 1e9  # received after the sample was stamped, on the same clock
+    if timing == "realtime":
+        assert epoch % 1_000_000 == 0 and since_ns <= epoch <= time.time_ns(), (epoch, since_ns)
+        assert lag.min() > -0.005 and 0 <= float(np.median(lag)) < 1.0, (lag.min(), np.median(lag))
+    else:
+        assert epoch == 0
+        divider = SPECS["timing.clock_divider"].default
+        assert lag.min() >= -(int(divider) + 2) * DT_NS / 1e9 and lag.max() <= DT_NS / 1e9, (lag.min(), lag.max())
+
+
 def test_a_second_run_on_the_same_domain_is_refused_and_the_first_completes(tmp_path: Path) -> None:
     domain = fresh_domain()
+    since_ns = time.time_ns()
     env = ros_env(domain_id=domain, force_localhost=True)
     first_out = tmp_path / "first"
     first = subprocess.Popen(
@@ -95,6 +126,7 @@ def test_a_second_run_on_the_same_domain_is_refused_and_the_first_completes(tmp_
     n = round(0.3 * 1000) + 1
     assert beside_run.counts["drive/state"] >= n and beside_run.counts["drive/command"] >= n, beside_run.counts
     assert not beside_run.warnings, beside_run.warnings
+    _one_time_base(tmp_path / "beside" / "bag", "lockstep", since_ns)
     assert first.returncode == 0, first_err[-3000:]
     run = read_bag(first_out / "bag")
     assert not any("truncated" in w for w in run.warnings), run.warnings
@@ -103,6 +135,8 @@ def test_a_second_run_on_the_same_domain_is_refused_and_the_first_completes(tmp_
     # periods) is replaced unanswered; most samples the drive published are answered and recorded.
     assert run.counts["drive/state"] > 0.1 * FIRST_S * 1000, run.counts
     assert run.counts["drive/command"] >= 0.8 * run.counts["drive/state"], run.counts
+    _one_time_base(first_out / "bag", "realtime", since_ns)
+    assert 0 <= run.signals["t"][0] < 1.0  # the analysis counts time from the epoch (sample 0)
 
 
 def test_claim_without_a_choice_takes_a_free_domain() -> None:

@@ -31,7 +31,7 @@ from dc_servo_friction.core.params import Config
 from dc_servo_friction.core.reference import sample
 from dc_servo_friction.nodes.messages import data_qos
 from dc_servo_friction.rosenv import private_domain_id as fresh_domain
-from dc_servo_friction.system import Probe, stamps_ns
+from dc_servo_friction.system import Probe
 
 STALL_S = 2.0
 ROGUE_V = 24.0
@@ -86,7 +86,7 @@ def test_sigstop_of_the_controller_resumes_without_a_voltage_kick(tmp_path: Path
     cfg = Config.from_values({k: v for k, v in params.items() if not k.startswith("timing.")})
     ref = sample(cfg.reference, cfg.friction.vs, cfg.control.dt_s).position
     dt_ns = round(1e9 / rate_hz)
-    ks = np.array([round(s / dt_ns) for s in stamps_ns(states)])
+    ks = np.array([round(s / dt_ns) for s in probe.sample_stamps(states)])
     theta = np.array([m.position[0] for m in states])
     applied = np.array([m.effort[1] for m in states])  # applied over the period ending at the sample
     inside = ks < ref.size
@@ -125,7 +125,7 @@ def test_a_rogue_publisher_is_never_applied_for_more_than_two_periods(tmp_path: 
             cmd.name = ["motor"]
             cmd.effort = [ROGUE_V]
             rogue[0].publish(cmd)  # type: ignore[attr-defined]
-            answered.append(round(stamps_ns([msg])[0] / dt_ns))
+            answered.append(round(probe.sample_stamps([msg])[0] / dt_ns))
 
     probe.node.create_subscription(JointState, "drive/state", answer, data_qos())
     try:
@@ -144,7 +144,7 @@ def test_a_rogue_publisher_is_never_applied_for_more_than_two_periods(tmp_path: 
     assert all(rc == 0 for rc in codes.values()), codes
     assert no_traceback(*(p.stderr for p in cluster.procs))
     assert len(answered) > 0.5 * rate_hz, len(answered)
-    applied = [(round(stamps_ns([m])[0] / dt_ns), m.effort[1]) for m in states]
+    applied = [(round(s / dt_ns), m.effort[1]) for s, m in zip(probe.sample_stamps(states), states, strict=True)]
     rogue_periods = [k for k, u in applied if u == ROGUE_V]
     assert len(rogue_periods) <= 2, rogue_periods
     caught = int(re.findall(r"second source on drive/command at sample (\d+)", drive.stderr)[0])

@@ -26,7 +26,7 @@ from nodes_support import Cluster, no_traceback
 from sensor_msgs.msg import JointState
 
 from dc_servo_friction.rosenv import private_domain_id as fresh_domain
-from dc_servo_friction.system import Probe, stamps_ns
+from dc_servo_friction.system import Probe
 
 RATE_HZ = 250.0
 DT_NS = round(1e9 / RATE_HZ)
@@ -36,8 +36,8 @@ FREEZE_S = 0.8  # 200 samples: 20 lag budgets
 DURATION_S = 4.0
 
 
-def _ks(msgs: list[JointState]) -> list[int]:
-    return sorted({round(s / DT_NS) for s in stamps_ns(msgs)})
+def _ks(probe: Probe, msgs: list[JointState]) -> list[int]:
+    return sorted({round(s / DT_NS) for s in probe.sample_stamps(msgs)})
 
 
 def _missing(ks: list[int]) -> int:
@@ -88,7 +88,7 @@ def test_frozen_followers_resume_at_the_present_and_count_what_they_skipped(tmp_
     def newest_drive_k(at: float) -> int:
         """Newest drive sample the probe had received by monotonic time ``at``."""
         got = [m for m, t in zip(rec["drive/state"], probe.arrivals["drive/state"], strict=True) if t <= at]
-        return max(_ks(got))
+        return max(_ks(probe, got))
 
     k_freeze, k_resume = newest_drive_k(frozen_at), newest_drive_k(resumed_at)
     assert k_resume - k_freeze >= 0.5 * FREEZE_S * RATE_HZ, (k_freeze, k_resume)  # the drive ran on
@@ -97,7 +97,7 @@ def test_frozen_followers_resume_at_the_present_and_count_what_they_skipped(tmp_
         # Frozen for ~200 samples with a budget of lead + 10: most of them are shed...
         assert skipped >= 0.5 * (k_resume - k_freeze), (name, skipped, k_freeze, k_resume)
         for topic in topics:
-            ks = _ks(rec[topic])
+            ks = _ks(probe, rec[topic])
             assert ks[0] == 0, (topic, ks[:3])
             # ... and none silently: what the probe misses is exactly what the follower counted.
             assert _missing(ks) == skipped, (topic, _missing(ks), skipped)

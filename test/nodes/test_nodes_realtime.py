@@ -77,18 +77,18 @@ RUNNING = 50
 WAIT_S = 30.0
 
 
-def _ks(msgs: list[JointState], n: int) -> list[int]:
-    return sorted({round(s / DT_NS) for s in stamps_ns(msgs) if s < n * DT_NS})
+def _ks(probe: Probe, msgs: list[JointState], n: int) -> list[int]:
+    return sorted({round(s / DT_NS) for s in probe.sample_stamps(msgs) if s < n * DT_NS})
 
 
-def _k_of(msg: JointState) -> int:
-    """Sample index of a message (from its stamp)."""
-    return round(stamps_ns([msg])[0] / DT_NS)
+def _k_of(probe: Probe, msg: JointState) -> int:
+    """Sample index of a message (from its stamp and the drive's epoch)."""
+    return round(probe.sample_stamps([msg])[0] / DT_NS)
 
 
-def _newest_k(msgs: list[JointState]) -> int:
+def _newest_k(probe: Probe, msgs: list[JointState]) -> int:
     """Sample index of the newest message (-1 before the first)."""
-    return _k_of(msgs[-1]) if msgs else -1
+    return _k_of(probe, msgs[-1]) if msgs else -1
 
 
 @dataclass
@@ -121,7 +121,7 @@ class Loop:
 
     def wait_drive_sample(self, k: int, what: str) -> None:
         """Wait until the probe has the drive's sample ``k`` (or a later one)."""
-        self.probe.wait_for(lambda: _newest_k(self.rec["drive/state"]) >= k, WAIT_S, what)
+        self.probe.wait_for(lambda: _newest_k(self.probe, self.rec["drive/state"]) >= k, WAIT_S, what)
 
     def stop_all_exit_0(self, killed: tuple[NodeProcess, ...] = ()) -> None:
         """SIGINT every node still running: each exits 0 and no node wrote a traceback (``killed`` were SIGKILLed)."""
@@ -172,12 +172,12 @@ def test_a_realtime_run_delivers_every_sample_on_every_topic(tmp_path: Path) -> 
         probe, rec, ref, drive = loop.probe, loop.rec, loop.nodes["reference"], loop.nodes["drive"]
         probe.wait_for(lambda: ref.proc.poll() is not None, 60.0, "the reference to finish")
         assert ref.proc.returncode == 0, ref.stderr
-        probe.wait_for(lambda: len(_ks(rec["model/state"], n)) >= n, WAIT_S, "every model sample")
-        probe.wait_for(lambda: len(_ks(rec["reference"], n)) >= n, WAIT_S, "every reference sample")
+        probe.wait_for(lambda: len(_ks(probe, rec["model/state"], n)) >= n, WAIT_S, "every model sample")
+        probe.wait_for(lambda: len(_ks(probe, rec["reference"], n)) >= n, WAIT_S, "every reference sample")
         # Each topic is reliable and in order: once a sample past the run is in, every sample of the run is.
         for topic in ("drive/state", "drive/friction", "drive/command", "controller/compensation"):
-            probe.wait_for(lambda t=topic: _newest_k(rec[t]) >= n, WAIT_S, f"{topic} past sample {n}")
-        ks = {t: _ks(rec[t], n) for t in TOPICS}
+            probe.wait_for(lambda t=topic: _newest_k(probe, rec[t]) >= n, WAIT_S, f"{topic} past sample {n}")
+        ks = {t: _ks(probe, rec[t], n) for t in TOPICS}
         assert ks["reference"] == list(range(n))
         assert ks["model/state"] == list(range(n))
         assert ks["model/command"] == list(range(n))
@@ -266,7 +266,7 @@ def test_the_drive_is_safe_within_the_command_timeout_after_the_controller_is_ki
         n_cmd = len(rec["drive/command"])
         loop.wait_drive_sample(safe_k + SETTLE + QUIET, "more of the drive's samples")
         assert len(rec["drive/command"]) == n_cmd, "commands after the controller was killed"
-        last_cmd_k = _newest_k(rec["drive/command"])
+        last_cmd_k = _newest_k(probe, rec["drive/command"])
         # The command answering k-1 is due at tick k; after command_timeout more the drive is safe.
         assert (safe_k - 1 - last_cmd_k) * DT_NS * 1e-9 <= TIMEOUT_S + DT_NS * 1e-9 + 1e-12, (safe_k, last_cmd_k)
         probe.wait_for(
@@ -296,12 +296,12 @@ def test_u_comp_fades_out_without_a_jump_after_the_model_is_killed(tmp_path: Pat
         probe.wait_for(lambda: ctrl.stderr.count("u_comp fades out") > fallbacks_before, 10.0, "the fallback")
         first_k = _fallback_k(ctrl)
         probe.wait_for(
-            lambda: _newest_k(rec["controller/compensation"]) >= first_k + SETTLE, WAIT_S, "compensation samples"
+            lambda: _newest_k(probe, rec["controller/compensation"]) >= first_k + SETTLE, WAIT_S, "compensation samples"
         )
         assert "model/state back" not in ctrl.stderr.split("u_comp fades out")[-1], ctrl.stderr[-2000:]
         fallback_k = _fallback_k(ctrl)
         # From the last sample computed with a model sample on: the fade starts from its u_comp.
-        after = [m.effort[0] for m in rec["controller/compensation"] if _k_of(m) >= fallback_k - 1]
+        after = [m.effort[0] for m in rec["controller/compensation"] if _k_of(probe, m) >= fallback_k - 1]
         fade = math.exp(-DT_NS * 1e-9 / FALLBACK_TAU_S)
         assert after, "no compensation samples after the model was killed"
         # The documented bound: |u_comp| shrinks by exp(-dt/tau) per sample, so no voltage jump.

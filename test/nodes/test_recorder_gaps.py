@@ -13,6 +13,7 @@ import pytest
 from rosbags.typesys import Stores, get_typestore
 
 from dc_servo_friction.bag.align import read_bag
+from dc_servo_friction.bag.codec import leading_stamp_ns
 from dc_servo_friction.bag.recording import BagRecorder, GapCounter
 
 TS = get_typestore(Stores.ROS2_JAZZY)
@@ -36,7 +37,7 @@ def joint_state_cdr(stamp_ns: int) -> bytes:
 
 @pytest.mark.parametrize("stamp_ns", [0, 999_999_999, 1_000_000_000, 12_345 * PERIOD_NS, 2**31 * 1_000_000_000 - 1])
 def test_stamp_is_read_from_the_cdr_header(stamp_ns: int) -> None:
-    assert GapCounter.stamp_ns(joint_state_cdr(stamp_ns)) == stamp_ns
+    assert leading_stamp_ns(joint_state_cdr(stamp_ns), -1) == stamp_ns
 
 
 def test_gaps_in_the_sample_index_are_counted_per_topic() -> None:
