@@ -85,7 +85,9 @@ class ServoNode(Node):
         self.epoch_ns: int | None = 0 if self.timing.lockstep else None
         for key, value in self.values.items():
             self.declare_parameter(key, value, descriptor(SPECS[key]), ignore_override=True)
-        self._pending: dict[str, Value] | None = None
+        self._pending: tuple[dict[str, Value], Config] | None = None
+        #: Log lines waiting for :meth:`flush_notes`.
+        self.notes: list[str] = []
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.add_post_set_parameters_callback(self._after_set_parameters)
         owned = owned_keys(name)
@@ -117,8 +119,8 @@ class ServoNode(Node):
             self._pending = None
             return SetParametersResult(successful=False, reason=why)
         try:
-            new = changed_values(self.values, params)
-            self.check_values(new)
+            new, config = changed_values(self.values, params)
+            self.check_values(config)
         except ConfigError as exc:
             self._pending = None
             return SetParametersResult(successful=False, reason=str(exc))
@@ -127,24 +129,37 @@ class ServoNode(Node):
             reason = f"the check of the new values failed: {type(exc).__name__}: {exc}"
             self.get_logger().error(f"parameter set refused: {reason}")
             return SetParametersResult(successful=False, reason=reason)
-        self._pending = new
+        self._pending = new, config
         return SetParametersResult(successful=True)
 
     def _after_set_parameters(self, params: list[Parameter]) -> None:
         if self._pending is None:
             return
-        new, self._pending = self._pending, None
+        (new, config), self._pending = self._pending, None
         if new == self.values:
             return
         self.values = new
-        self.config = Config.from_values(new)
+        self.config = config
         self.timing = TimingParams.from_values(new)
         self.apply_config(self.config)
-        changed = ", ".join(p.name for p in params)
-        self.get_logger().info(f"parameters changed: {changed}")
+        self.note_later(f"parameters changed: {', '.join(p.name for p in params)}")
 
-    def check_values(self, values: Mapping[str, Value]) -> None:
-        """Extra node-specific validation of a whole new set of values (raise ConfigError)."""
+    def note_later(self, line: str) -> None:
+        """Log ``line`` (INFO) off the sample path: at :meth:`flush_notes`.
+
+        A log call costs about half a millisecond of Python here; a parameter set must not spend
+        it before the next sample is answered.
+        """
+        self.notes.append(line)
+
+    def flush_notes(self) -> None:
+        """Log the lines of :meth:`note_later` (the loop calls it where a delay costs nothing)."""
+        notes, self.notes = self.notes, []
+        for line in notes:
+            self.get_logger().info(line)
+
+    def check_values(self, config: Config) -> None:
+        """Extra node-specific validation of the Config of a whole new set of values (raise ConfigError)."""
 
     def apply_config(self, config: Config) -> None:
         """Rebuild the node's core objects after a validated runtime change (``self.timing`` is new already)."""
@@ -191,7 +206,12 @@ class ServoNode(Node):
         return what
 
     def wait_log(self, what: list[str], last_ns: int) -> int:
-        """Log what the node waits for every ``timing.peer_log_period``; return the new last-log time [ns]."""
+        """Log what the node waits for every ``timing.peer_log_period``; return the new last-log time [ns].
+
+        Waiting loops call it on every spin, so it also writes the lines of :meth:`note_later`.
+        """
+        if self.notes:
+            self.flush_notes()
         now = time.monotonic_ns()
         if what and now - last_ns >= self.timing.peer_log_period * NS_PER_S:
             self.get_logger().info("waiting for " + "; ".join(what))
@@ -314,6 +334,8 @@ class ServoNode(Node):
 
     def maybe_publish_diagnostics(self, now_ns: int | None = None) -> None:
         """Publish diagnostics if a diagnostics period has passed (cheap otherwise)."""
+        if self.notes:
+            self.flush_notes()
         now = time.monotonic_ns() if now_ns is None else now_ns
         if not self.diagnostics_due(now):
             return

@@ -132,9 +132,8 @@ class ControllerNode(ServoNode):
             self.sub_model = self.subscribe_joint_states("model/state", self._on_model, data_qos())
         return not keep
 
-    def check_values(self, values: Any) -> None:
+    def check_values(self, config: Config) -> None:
         """A runtime change must give a valid gain schedule and controller, as at start-up (kept for the apply)."""
-        config = Config.from_values(values)
         self._prepared = (config, *self._prepare(config))
 
     def apply_config(self, config: Config) -> None:
@@ -143,9 +142,9 @@ class ControllerNode(ServoNode):
         Unless only the gain choice changed and the gain did not: then its state is kept.
         """
         if self._build(config):
-            self.get_logger().info(f"controller rebuilt: {self.ctrl.mode}: {self.decision.describe()}")
+            self.note_later(f"controller rebuilt: {self.ctrl.mode}: {self.decision.describe()}")
         else:
-            self.get_logger().info(f"gain unchanged, controller state kept: {self.decision.describe()}")
+            self.note_later(f"gain unchanged, controller state kept: {self.decision.describe()}")
 
     # ---- inputs -----------------------------------------------------------------------------
     def _on_model(self, msg: JointState) -> None:
@@ -256,6 +255,8 @@ class ControllerNode(ServoNode):
         c.position, c.effort = [out.error], [out.u_comp]
         self.pub_comp.publish(c)
         self.samples += 1
+        if self.notes:
+            self.flush_notes()  # now: the answer is out, the next sample is a period away
         if self.uses_model:
             for old in [j for j in self.model_samples if j <= k]:
                 del self.model_samples[old]

@@ -77,7 +77,7 @@ from dc_servo_friction.core.timing import (
 )
 from dc_servo_friction.nodes.base import ServoNode
 from dc_servo_friction.nodes.messages import check_joint_state, epoch_qos, input_qos, joint_state, stamp_of
-from dc_servo_friction.nodes.peers import missing, publishing_nodes, subscribed_nodes
+from dc_servo_friction.nodes.peers import drive_waits_for
 from dc_servo_friction.nodes.process import StopFlag, run_node
 
 _RING = 4096  # publish times kept for the command latency (4 s at 1 kHz)
@@ -129,9 +129,8 @@ class DriveNode(ServoNode):
         self.counters["stale_commands"] = 0
 
     # ---- configuration ----------------------------------------------------------------------
-    def check_values(self, values: Any) -> None:
+    def check_values(self, config: Config) -> None:
         """A runtime change must give a finite plant, as at start-up (core.drive.DcDrive refuses it)."""
-        config = Config.from_values(values)
         DcDrive(config.drive, config.friction, self.dt_s)
 
     def apply_config(self, config: Config) -> None:
@@ -312,33 +311,12 @@ class DriveNode(ServoNode):
         return {"drift_ms": f"{(at - t0 - stamp_ns(k, self.dt_s)) / 1e6:.4f}"}
 
     # ---- loops ------------------------------------------------------------------------------
-    def _waiting_for(self) -> list[str]:
-        """What the drive still waits for before its first sample (empty: ready)."""
-        what = []
-        want = self.timing.drive_state_subscribers
-        n_sub = self.pub_state.get_subscription_count()
-        if n_sub < want:
-            what.append(f"drive/state subscribers {n_sub}/{want}")
-        what += [w for w in self.start_conditions() if not w.startswith("drive/state ")]
-        if self.lockstep:
-            # By name: in lock-step every peer must see sample 0 (the recorder included).
-            seen = subscribed_nodes(self, "drive/state")
-            absent = missing(self.timing.peers, seen)
-            what += [f"{name} (a drive/state subscriber)" for name in absent]
-            if absent and seen:
-                what.append(f"(drive/state subscribers seen: {', '.join(sorted(seen))})")
-            if "controller" not in publishing_nodes(self, "drive/command"):
-                what.append("controller (a drive/command publisher)")
-        elif self.sub_cmd.get_publisher_count() < 1:
-            what.append("a publisher on drive/command (the controller)")
-        return what
-
     def _wait_for_peers(self, executor: Any, stop: StopFlag) -> bool:
         """Wait for the peers; False if they were not all up after ``timing.start_timeout`` (logged)."""
         last = 0
         give_up = time.monotonic_ns() + int(self.timing.start_timeout * NS_PER_S)
         while not stop:
-            what = self._waiting_for()
+            what = drive_waits_for(self)
             if not what:
                 break
             if time.monotonic_ns() > give_up:

@@ -26,7 +26,6 @@ controller's values at start and after every change, and refuses a set of them o
 from __future__ import annotations
 
 import sys
-from typing import Any
 
 from sensor_msgs.msg import JointState
 
@@ -60,9 +59,9 @@ class ModelNode(FollowerNode):
         self.next = 0  # next model sample to compute
         self.publish_floor = -1  # first sample to publish (set by the first drive sample)
 
-    def check_values(self, values: Any) -> None:
+    def check_values(self, config: Config) -> None:
         """A runtime change must also give a valid gain schedule."""
-        gain_for(Config.from_values(values))
+        gain_for(config)
 
     def apply_config(self, config: Config) -> None:
         """Replay the no-load loop from sample 0 with the new values (see the module docstring)."""

@@ -93,10 +93,13 @@ def start_values(keys: Iterable[str], overrides: Mapping[str, Parameter]) -> dic
     return values
 
 
-def changed_values(values: Mapping[str, Value], params: Iterable[Parameter]) -> dict[str, Value]:
+def changed_values(values: Mapping[str, Value], params: Iterable[Parameter]) -> tuple[dict[str, Value], Config]:
     """``values`` with a runtime change applied, each value validated and the whole set checked.
 
     Parameters the node does not hold are left to ROS (it refuses undeclared names).
+
+    Returns:
+        The new values and their Config (built once: the node applies it as it is).
 
     Raises:
         ConfigError: A parameter is read-only or invalid, or the new set breaks a cross-field rule.
@@ -109,5 +112,4 @@ def changed_values(values: Mapping[str, Value], params: Iterable[Parameter]) -> 
             msg = f"{p.name} is read-only"
             raise ConfigError(msg)
         new[p.name] = validate_value(p.name, plain(p.value))
-    Config.from_values(new)
-    return new
+    return new, Config.from_values(new)

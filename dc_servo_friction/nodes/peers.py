@@ -8,8 +8,12 @@ before the node that answers (or records) sample 0 was there.
 from __future__ import annotations
 
 from collections.abc import Iterable
+from typing import TYPE_CHECKING
 
 from rclpy.node import Node
+
+if TYPE_CHECKING:
+    from dc_servo_friction.nodes.drive import DriveNode
 
 
 def subscribed_nodes(node: Node, topic: str) -> set[str]:
@@ -29,3 +33,25 @@ def publishing_nodes(node: Node, topic: str) -> set[str]:
 def missing(wanted: Iterable[str], present: set[str]) -> list[str]:
     """The names of ``wanted`` (in order) that are not ``present``."""
     return [n for n in wanted if n not in present]
+
+
+def drive_waits_for(drive: DriveNode) -> list[str]:
+    """What ``drive`` still waits for before its first sample (empty: ready)."""
+    what = []
+    want = drive.timing.drive_state_subscribers
+    n_sub = drive.pub_state.get_subscription_count()
+    if n_sub < want:
+        what.append(f"drive/state subscribers {n_sub}/{want}")
+    what += [w for w in drive.start_conditions() if not w.startswith("drive/state ")]
+    if drive.lockstep:
+        # By name: in lock-step every peer must see sample 0 (the recorder included).
+        seen = subscribed_nodes(drive, "drive/state")
+        absent = missing(drive.timing.peers, seen)
+        what += [f"{name} (a drive/state subscriber)" for name in absent]
+        if absent and seen:
+            what.append(f"(drive/state subscribers seen: {', '.join(sorted(seen))})")
+        if "controller" not in publishing_nodes(drive, "drive/command"):
+            what.append("controller (a drive/command publisher)")
+    elif drive.sub_cmd.get_publisher_count() < 1:
+        what.append("a publisher on drive/command (the controller)")
+    return what
