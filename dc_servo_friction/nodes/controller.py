@@ -50,6 +50,7 @@ from dc_servo_friction.core.reference import reference_at, trajectory_of
 from dc_servo_friction.core.resume import resumes_after
 from dc_servo_friction.core.schedule import GainDecision, without_gain_choice
 from dc_servo_friction.core.schema import ConfigError
+from dc_servo_friction.core.switch import switch_sample
 from dc_servo_friction.core.timing import NS_PER_S, Gate, StampGate, sample_of
 from dc_servo_friction.nodes.base import ServoNode
 from dc_servo_friction.nodes.messages import check_joint_state, data_qos, joint_state, stamp_of, state_qos
@@ -87,6 +88,8 @@ class ControllerNode(ServoNode):
         self._first_drop_ns: int | None = None
         self._prepared: tuple[Config, GainDecision, PositionController] | None = None
         self._built_from: Config | None = None
+        #: An accepted change and the sample it applies from (core.switch), until that sample.
+        self._staged: tuple[Config, int] | None = None
         self.stepped_k = -1  # newest sample the core stepped on (a gap after it: resume)
         self._last_state_ns = time.monotonic_ns()
         self._build(self.config)
@@ -137,14 +140,24 @@ class ControllerNode(ServoNode):
         self._prepared = (config, *self._prepare(config))
 
     def apply_config(self, config: Config) -> None:
-        """Rebuild the controller on a parameter change (filters restart at rest).
+        """Rebuild the controller for a parameter change, from the change's sample (core.switch) on.
 
-        Unless only the gain choice changed and the gain did not: then its state is kept.
+        Before the first drive sample at once. The filters restart at rest, unless only the gain
+        choice changed and the gain did not: then the controller and its state are kept.
         """
+        if self.stepped_k < 0:
+            self._switch(config, None)
+            return
+        now = self.get_clock().now().nanoseconds
+        change = None if self.epoch_ns is None else now - self.epoch_ns
+        self._staged = (config, switch_sample(change, self.stepped_k, self.dt_s))
+
+    def _switch(self, config: Config, k: int | None) -> None:
+        at = "" if k is None else f" from sample {k}"
         if self._build(config):
-            self.note_later(f"controller rebuilt: {self.ctrl.mode}: {self.decision.describe()}")
+            self.note_later(f"controller rebuilt{at}: {self.ctrl.mode}: {self.decision.describe()}")
         else:
-            self.note_later(f"gain unchanged, controller state kept: {self.decision.describe()}")
+            self.note_later(f"gain unchanged, controller state kept{at}: {self.decision.describe()}")
 
     # ---- inputs -----------------------------------------------------------------------------
     def _on_model(self, msg: JointState) -> None:
@@ -200,6 +213,9 @@ class ControllerNode(ServoNode):
             return
         stamp, verdict = accepted
         if verdict is Gate.RESTART:
+            if self._staged is not None:  # its sample was the old run's: apply it now
+                self._switch(self._staged[0], None)
+                self._staged = None
             self.ctrl.reset()
             self.model_samples.clear()
             self.pending.clear()
@@ -232,6 +248,10 @@ class ControllerNode(ServoNode):
         self, k: int, stamp: int, sample: tuple[float, float, float, float | None], t_recv: int, model: Model
     ) -> None:
         """Answer drive sample k: one core step, then drive/command at once, then controller/compensation."""
+        staged = self._staged
+        if staged is not None and k >= staged[1]:
+            self._staged = None
+            self._switch(staged[0], k)
         th, w, i, applied = sample
         r, _ = reference_at(self.traj, k)
         mw, mi = model if model is not None else (None, None)

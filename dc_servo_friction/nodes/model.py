@@ -17,7 +17,9 @@ counted as ``skipped_samples`` in diagnostics, and show as missing samples in th
 A model started late, or restarted, replays samples 0..k-1 unpublished (microseconds each) and
 then publishes from k on, so its samples are always those of a model that ran from sample 0. A
 drive restart (stamps back to the start) resets it. A runtime parameter change replays the loop
-from sample 0 with the new values (the model is a function of the configuration and the sample).
+from sample 0 with the new values (the model is a function of the configuration and the sample),
+from the sample the change applies from (core.switch) on; the samples before it stay those of the
+old values.
 The experiment keys it shares with the controller are the controller's: the model takes the
 controller's values at start and after every change, and refuses a set of them on itself
 (nodes.owner).
@@ -33,6 +35,7 @@ from dc_servo_friction.core.engine import gain_for
 from dc_servo_friction.core.noload import NoLoadLoop
 from dc_servo_friction.core.params import Config
 from dc_servo_friction.core.reference import reference_at
+from dc_servo_friction.core.switch import switch_sample
 from dc_servo_friction.core.timing import stamp_ns
 from dc_servo_friction.nodes.follower import FollowerNode, shed_backlog
 from dc_servo_friction.nodes.messages import joint_state
@@ -50,6 +53,8 @@ class ModelNode(FollowerNode):
         self._state_msg = joint_state()
         self._cmd_msg = joint_state()
         self.lead = self.timing.model_lead
+        #: A change and the sample it applies from (core.switch), until that sample is computed.
+        self._staged: tuple[Config, int] | None = None
         self._lead_due = False  # real time: 0..lead still to publish once the epoch is known
 
     def build(self, config: Config) -> None:
@@ -64,11 +69,32 @@ class ModelNode(FollowerNode):
         gain_for(config)
 
     def apply_config(self, config: Config) -> None:
-        """Replay the no-load loop from sample 0 with the new values (see the module docstring)."""
+        """The no-load loop with the new values from the change's sample on (see the module docstring).
+
+        A change of the controller's (nodes.owner) applies from the sample the controller applies it
+        from (core.switch): samples published ahead from there on are published again; a later one
+        waits for :meth:`_advance`. Any other change applies from the next sample not yet published.
+        """
         upto = self.next
-        self.build(config)
-        self.publish_floor = upto
+        stamp = self.owner_follow.change_stamp_ns if self.owner_follow is not None else None
+        if stamp is None or self.epoch_ns is None or self.last_k < 0:
+            k = upto
+        else:
+            k = switch_sample(stamp - self.epoch_ns, self.last_k, self.dt_s)
+        self._staged = (config, k)
+        if k < upto:
+            self.count("republished_after_change", upto - k)
+        self.note_later(f"no-load loop with the new values from sample {k}")
         self._advance(upto - 1)
+
+    def _switch(self) -> None:
+        """Replay the no-load loop from sample 0 with the staged values; publish from their sample on."""
+        assert self._staged is not None
+        config, k = self._staged
+        self._staged = None
+        floor = max(self.publish_floor, k)
+        self.build(config)
+        self.publish_floor = floor
 
     def _advance(self, target: int) -> None:
         """Compute model samples up to ``target``; publish those >= ``self.publish_floor``.
@@ -76,6 +102,10 @@ class ModelNode(FollowerNode):
         In real time at most ``lead + follower_max_lag`` samples below ``target`` are published: an
         overloaded model computes the older ones unpublished and counts them (``skipped_samples``).
         """
+        staged = self._staged
+        if staged is not None and target >= staged[1]:
+            self._advance(min(staged[1], self.next) - 1)  # the old values up to the change
+            self._switch()
         first = max(self.next, self.publish_floor)
         self.publish_floor = max(self.publish_floor, shed_backlog(self, first, target - self.lead, self.max_lag))
         publish_from = self.publish_floor
@@ -133,6 +163,8 @@ class ModelNode(FollowerNode):
 
     def restart(self, k: int) -> str:
         """The no-load loop from sample 0, published from k on."""
+        if self._staged is not None:  # its sample was the old run's
+            self._switch()
         self.loop_model.reset()
         self.next = 0
         self.publish_floor = k

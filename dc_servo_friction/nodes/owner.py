@@ -6,8 +6,9 @@ experiment values. The controller owns them (:data:`~dc_servo_friction.core.sche
 * At start the model asks the controller's parameter service for them, once it is up, and takes
   them (in ``model_following``, where the controller uses the model's samples, it waits for them
   before it follows the drive).
-* Each change the controller accepts is published on ``/parameter_events``; the model applies the
-  same values at once, through its own checks (:meth:`OwnerFollow.adopt`).
+* Each change the controller accepts is published on ``/parameter_events``; the model takes the
+  same values at once, through its own checks (:meth:`OwnerFollow.adopt`), and applies them from the
+  sample the controller applies them from (core.switch; the event's stamp gives it).
 * A ``ros2 param set`` of one of these keys on the model itself is refused, naming the owner.
 
 Read-only keys (the rate) cannot follow a running node: where they differ at start, the model says so
@@ -57,6 +58,8 @@ class OwnerFollow:
         self._settable = tuple(k for k in self.keys if not SPECS[k].read_only)
         self.synced = False
         self._applying = False
+        #: While a change of the owner is applied: the ROS time of the change [ns] (None otherwise).
+        self.change_stamp_ns: int | None = None
         self._future: Future | None = None
         self._polled_ns = 0
         self._client = AsyncParameterClient(node, self.owner)
@@ -115,21 +118,28 @@ class OwnerFollow:
             if p.name in self.keys
         }
         if values:
-            self.adopt(values, "a change")
+            stamp = event.stamp.sec * 1_000_000_000 + event.stamp.nanosec
+            self.adopt(values, "a change", stamp)
 
-    def adopt(self, values: Mapping[str, Value | None], what: str) -> bool:
-        """Set the owner's ``values`` on this node (one atomic set, through its checks); True if applied."""
+    def adopt(self, values: Mapping[str, Value | None], what: str, stamp_ns: int | None = None) -> bool:
+        """Set the owner's ``values`` on this node (one atomic set, through its checks); True if applied.
+
+        ``stamp_ns`` is the ROS time of the owner's change (its event's stamp), None for start values:
+        the node reads it as :attr:`change_stamp_ns` while it applies the values.
+        """
         differ = {k: v for k, v in values.items() if k in self._settable and v is not None and v != self.node.values[k]}
         if not differ:
             return True
         self._applying = True
+        self.change_stamp_ns = stamp_ns
         try:
             result = self.node.set_parameters_atomically([Parameter(k, value=v) for k, v in differ.items()])
         finally:
             self._applying = False
+            self.change_stamp_ns = None
         listed = ", ".join(f"{k}={v}" for k, v in differ.items())
         if result.successful:
-            self.node.get_logger().info(f"following {self.owner}, {what}: {listed}")
+            self.node.note_later(f"following {self.owner}, {what}: {listed}")
             return True
         self.node.count("owner_values_refused")
         self.node.get_logger().error(f"cannot follow {self.owner}, {what} ({listed}): {result.reason}")

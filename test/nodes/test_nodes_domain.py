@@ -50,14 +50,16 @@ def _one_time_base(bag: Path, timing: str, since_ns: int) -> None:
     assert np.array_equal(k, np.round(k)) and k.min() >= 0  # the sample index: (stamp - epoch) / dt
     for topic, t in times.items():
         assert np.array_equal(t["publish"], t["stamp"]), topic  # the sender's stamp
-    lag = (state["log"] - state["stamp"]) / 1e9  # received after the sample was stamped, on the same clock
+    # Received after the sample was stamped, on the same clock: within the recorder's backlog (a second at
+    # most, its queue), never 1.8e9 s apart as wall clock against sample time would be.
+    lag = (state["log"] - state["stamp"]) / 1e9
     if timing == "realtime":
         assert epoch % 1_000_000 == 0 and since_ns <= epoch <= time.time_ns(), (epoch, since_ns)
-        assert lag.min() > -0.005 and 0 <= float(np.median(lag)) < 1.0, (lag.min(), np.median(lag))
+        early = 0.005  # the system clock against the drive's monotonic schedule
     else:
         assert epoch == 0
-        divider = SPECS["timing.clock_divider"].default
-        assert lag.min() >= -(int(divider) + 2) * DT_NS / 1e9 and lag.max() <= DT_NS / 1e9, (lag.min(), lag.max())
+        early = (int(SPECS["timing.clock_divider"].default) + 2) * DT_NS / 1e9  # /clock lags the samples
+    assert lag.min() >= -early and lag.max() < 1.0, (timing, lag.min(), lag.max())
 
 
 def test_a_second_run_on_the_same_domain_is_refused_and_the_first_completes(tmp_path: Path) -> None:

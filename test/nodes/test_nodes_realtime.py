@@ -10,6 +10,7 @@
   joint name, wrong length and future stamps on drive/command are dropped and counted.
 * SIGKILL of the controller: the drive applies 0 V (safe state) within timing.command_timeout.
 * A new controller: fresh commands end the safe state.
+* A live gain set on the controller applies from one sample on the controller and on the model (core.switch).
 * SIGKILL of the model (model_following): u_comp fades out by exp(-dt/FALLBACK_TAU_S) per sample.
 * The drive restarted: the controller resets (no stale filter state) and answers the new drive.
 * SIGINT at the end of every test: every node still running exits 0 without a traceback.
@@ -284,6 +285,30 @@ def test_a_new_controller_ends_the_safe_state(tmp_path: Path) -> None:
         loop.start("controller")
         loop.probe.wait_for(lambda: "fresh commands" in drive.stderr.split("SAFE STATE")[-1], WAIT_S, "fresh commands")
         loop.stop_all_exit_0(killed=(ctrl,))
+
+
+def test_a_live_gain_set_applies_from_one_sample_on_the_controller_and_the_model(tmp_path: Path) -> None:
+    """``ros2 param set /controller control.Kp_xd``: both switch at the same sample (core.switch), give or take one."""
+    from rclpy.parameter import Parameter
+    from rclpy.parameter_client import AsyncParameterClient
+
+    with loop_nodes(tmp_path) as loop:
+        probe, rec = loop.probe, loop.rec
+        loop.wait_running()
+        ctrl, model = loop.nodes["controller"], loop.nodes["model"]
+        client = AsyncParameterClient(probe.node, "controller")
+        probe.wait_for(client.services_are_ready, WAIT_S, "the controller's parameter services")
+        before = _newest_k(probe, rec["drive/state"])
+        future = client.set_parameters([Parameter("control.Kp_xd", value=0.02)])  # 2 V/rad at 0.01 rad
+        probe.wait_for(future.done, 10.0, "the set's reply")
+        assert future.result().results[0].successful
+        switched = re.compile(r"controller rebuilt from sample (\d+)")
+        followed = re.compile(r"no-load loop with the new values from sample (\d+)")
+        probe.wait_for(lambda: bool(switched.search(ctrl.stderr) and followed.search(model.stderr)), 10.0, "both")
+        k_ctrl, k_model = int(switched.findall(ctrl.stderr)[-1]), int(followed.findall(model.stderr)[-1])
+        print(f"set after drive sample {before}: the controller switched at {k_ctrl}, the model at {k_model}")
+        assert k_ctrl > before and abs(k_ctrl - k_model) <= 1, (before, k_ctrl, k_model)
+        loop.stop_all_exit_0()
 
 
 def test_u_comp_fades_out_without_a_jump_after_the_model_is_killed(tmp_path: Path) -> None:

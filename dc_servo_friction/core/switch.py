@@ -1,0 +1,54 @@
+"""When a live parameter change applies: the same sample boundary on every node (no rclpy).
+
+The controller owns the loop keys that the model shares (nodes.owner). A change of them must take effect
+on both at the same sample, or the no-load model and the controller would run different loops for a
+while. The rule, of the contract: a change applies from the first sample stamped more than
+:data:`SWITCH_MARGIN` periods after the change. The controller takes the change's time from its
+clock when it accepts the set; the model takes it from the stamp of the controller's
+``/parameter_events`` message, which rclpy takes a few microseconds earlier, so the two agree unless a
+sample instant falls between those two readings, and then differ by one sample. In real time both
+clocks are ROS time, the stamps' time base. In lock-step the controller's clock (``use_sim_time``) follows
+``/clock``, which the drive publishes every ``timing.clock_divider`` samples; a change that lies in the
+past then applies from the next sample on each node.
+"""
+
+from __future__ import annotations
+
+from dc_servo_friction.core.timing import period_ns, stamp_ns
+
+
+def first_sample_after(t_ns: int, dt_s: float) -> int:
+    """The first sample k whose sample time t_k is later than ``t_ns`` [ns] (0 for a negative time)."""
+    if t_ns < 0:
+        return 0
+    k = int(t_ns // period_ns(dt_s))
+    while stamp_ns(k, dt_s) <= t_ns:
+        k += 1
+    while k > 0 and stamp_ns(k - 1, dt_s) > t_ns:
+        k -= 1
+    return k
+
+
+#: A live parameter change applies from the first sample stamped more than this many periods after
+#: the change: the time its ``/parameter_events`` message has to reach the nodes that follow it.
+SWITCH_MARGIN = 2
+
+
+def switch_sample(change_ns: int | None, newest: int, dt_s: float) -> int:
+    """The sample from which a live parameter change applies (the controller and the model alike).
+
+    Args:
+        change_ns: Sample time of the change [ns] (its stamp less the drive's epoch); None if unknown.
+        newest: The newest sample the node has taken (-1 before the first).
+        dt_s: Period [s].
+
+    Returns:
+        The first sample stamped more than :data:`SWITCH_MARGIN` periods after the change; but never a
+        sample already taken, and the next one (``newest + 1``) when the change is unknown or lies
+        more than a second ahead (a stamp on another clock).
+    """
+    after = newest + 1
+    if change_ns is None:
+        return after
+    k = first_sample_after(change_ns + stamp_ns(SWITCH_MARGIN, dt_s), dt_s)
+    return k if after <= k <= after + round(1.0 / dt_s) else after
