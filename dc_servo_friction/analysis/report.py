@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+from dc_servo_friction.analysis.diagnostics import KeyStats, diagnostics_summary, drive_median, drive_values
 from dc_servo_friction.analysis.metrics import Metrics, compute, ratio_vs_none
 from dc_servo_friction.bag.align import read_bag
 from dc_servo_friction.bag.reader import resolve_bags
@@ -32,33 +33,18 @@ from dc_servo_friction.core.timing import IN_TIME_OK, REMEDIES, in_time_fraction
 
 
 @dataclass(frozen=True)
-class KeyStats:
-    """Summary of one numeric diagnostics key of one node.
-
-    Attributes:
-        last: Last published value.
-        minimum: Smallest value.
-        maximum: Largest value.
-        count: Number of messages carrying the key.
-    """
-
-    last: float
-    minimum: float
-    maximum: float
-    count: int
-
-
-@dataclass(frozen=True)
 class LoopStats:
     """Loop timing of a ROS run.
 
     Attributes:
-        achieved_rate_hz: Samples per second of wall time, from drive/state receive times [Hz].
+        achieved_rate_hz: Samples per second of wall time, from drive/state receive times [Hz] (lock-step:
+            the median of the drive's diagnostics windows, as the bag logs on simulation time there).
         nominal_rate_hz: control.rate_hz of the run [Hz].
         interval_p50_ms: Median receive interval of drive/state [ms].
         interval_p99_ms: 99th percentile of that interval [ms].
         interval_max_ms: Largest receive interval [ms].
-        latency_p50_ms: Median state-to-command latency seen by the recorder [ms].
+        latency_p50_ms: Median state-to-command latency seen by the recorder [ms] (lock-step: the
+            percentiles are those of the drive's per-window median command latency).
         latency_p90_ms: 90th percentile of that latency [ms].
         latency_p99_ms: 99th percentile [ms].
         latency_max_ms: Largest latency [ms].
@@ -157,28 +143,6 @@ def _pct(x: np.ndarray, q: float) -> float:
     return float(np.percentile(x, q)) if x.size else math.nan
 
 
-def _number(text: str) -> float | None:
-    try:
-        value = float(text.strip().split()[0]) if text.strip() else None
-    except (ValueError, IndexError):
-        return None
-    return value if value is not None and math.isfinite(value) else None
-
-
-def diagnostics_summary(run: RunData) -> dict[str, dict[str, KeyStats]]:
-    """Summarise every numeric key/value pair of every node's diagnostics status."""
-    series: dict[str, dict[str, list[float]]] = {}
-    for d in run.diagnostics:
-        for key, text in d.values.items():
-            value = _number(text)
-            if value is not None:
-                series.setdefault(d.name, {}).setdefault(key, []).append(value)
-    return {
-        node: {key: KeyStats(vals[-1], min(vals), max(vals), len(vals)) for key, vals in keys.items()}
-        for node, keys in series.items()
-    }
-
-
 def loop_statistics(run: RunData, nominal_rate_hz: float) -> LoopStats | None:
     """Loop timing from the bag's receive times and diagnostics (None for offline bags)."""
     if run.timing_mode == "offline" or ("drive/state" not in run.receive_ns and not run.diagnostics):
@@ -192,6 +156,11 @@ def loop_statistics(run: RunData, nominal_rate_hz: float) -> LoopStats | None:
     rate = (rs.size - 1) / span_s if span_s > 0 else math.nan
     both = have_state & (command >= 0)
     latency = (command[both] - state[both]) * 1.0e-6
+    if run.timing_mode == "lockstep":
+        # A lock-step bag logs on simulation time (the recorder follows /clock): its receive times give the
+        # sample rate, not the loop's pace. The drive's diagnostics give that, measured on its own clock.
+        rate, intervals = drive_median(run, "achieved_rate_hz"), np.empty(0)
+        latency = np.array([v * 1.0e-3 for v in drive_values(run, "command_latency_p50_us")])
     period_ms = 1.0e3 / nominal_rate_hz if nominal_rate_hz > 0 else math.inf
     levels = [d.level for d in run.diagnostics]
     diagnostics = diagnostics_summary(run)

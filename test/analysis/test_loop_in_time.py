@@ -67,7 +67,7 @@ def test_a_node_with_real_time_priority_is_not_told_to_take_it() -> None:
     assert "priority" not in w.describe()
 
 
-def _run(diagnostics: list[DiagnosticSample]) -> RunData:
+def _run(diagnostics: list[DiagnosticSample], timing: str = "realtime") -> RunData:
     n = 5
     stamps = np.arange(n, dtype=np.int64) * 1_000_000
     return RunData(
@@ -75,7 +75,7 @@ def _run(diagnostics: list[DiagnosticSample]) -> RunData:
         storage="mcap",
         stamp_ns=stamps,
         signals={},
-        custom_data={"timing_mode": "realtime"},
+        custom_data={"timing_mode": timing},
         topics={},
         counts={},
         diagnostics=diagnostics,
@@ -108,3 +108,16 @@ def test_without_the_drives_diagnostics_the_in_time_fraction_is_unknown() -> Non
     assert loop is not None
     assert math.isnan(loop.in_time_fraction)
     assert loop.skipped_periods == -1
+
+
+def test_a_lockstep_bag_takes_the_loops_pace_from_the_drive_not_from_its_simulation_time_log() -> None:
+    """Its log times are /clock time: 1 kHz and 0.3 ms latency by construction; the drive measured its own."""
+    statuses = [_status("/drive", achieved_rate_hz=r, command_latency_p50_us=u) for r, u in ((2400, 400), (2600, 600))]
+    statuses.append(_status("/drive", achieved_rate_hz=2700, command_latency_p50_us=500))
+    loop = loop_statistics(_run(statuses, "lockstep"), 1000.0)
+    assert loop is not None
+    assert loop.achieved_rate_hz == 2600.0
+    assert math.isnan(loop.interval_p50_ms)
+    assert loop.latency_p50_ms == 0.5 and loop.latency_max_ms == 0.6
+    real_time = loop_statistics(_run(statuses), 1000.0)
+    assert real_time is not None and real_time.achieved_rate_hz == 1000.0  # from the receive times
