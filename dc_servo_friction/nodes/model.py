@@ -104,7 +104,7 @@ class ModelNode(FollowerNode):
         """
         staged = self._staged
         if staged is not None and target >= staged[1]:
-            self._advance(min(staged[1], self.next) - 1)  # the old values up to the change
+            self._advance(staged[1] - 1)  # the old values up to the change (nothing if published already)
             self._switch()
         first = max(self.next, self.publish_floor)
         self.publish_floor = max(self.publish_floor, shed_backlog(self, first, target - self.lead, self.max_lag))

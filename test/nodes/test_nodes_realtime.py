@@ -135,8 +135,10 @@ class Loop:
 
 
 @contextmanager
-def loop_nodes(tmp_path: Path, nodes: tuple[str, ...] = ("model", "controller")) -> Iterator[Loop]:
-    """The probe, then ``nodes`` and the drive in a private domain; every process stopped on exit."""
+def loop_nodes(
+    tmp_path: Path, nodes: tuple[str, ...] = ("model", "controller"), params: Mapping[str, Any] | None = None
+) -> Iterator[Loop]:
+    """The probe, ``nodes`` (``params`` on top of the test's), the drive in a private domain; all stopped on exit."""
     domain = fresh_domain()
     cluster = Cluster(domain, tmp_path)
     probe = Probe(domain, rt_priority=5)  # the probe records 7 kHz: it must not starve behind the nodes
@@ -145,7 +147,7 @@ def loop_nodes(tmp_path: Path, nodes: tuple[str, ...] = ("model", "controller"))
     loop = Loop(cluster, probe, rec, {})
     try:
         for name in nodes:
-            loop.start(name)
+            loop.start(name, params)
         loop.start_drive()
         yield loop
     finally:
@@ -292,7 +294,8 @@ def test_a_live_gain_set_applies_from_one_sample_on_the_controller_and_the_model
     from rclpy.parameter import Parameter
     from rclpy.parameter_client import AsyncParameterClient
 
-    with loop_nodes(tmp_path) as loop:
+    # The model one sample ahead: the change's sample then lies beyond what it has published.
+    with loop_nodes(tmp_path, params={"timing.model_lead": 1}) as loop:
         probe, rec = loop.probe, loop.rec
         loop.wait_running()
         ctrl, model = loop.nodes["controller"], loop.nodes["model"]
@@ -308,6 +311,10 @@ def test_a_live_gain_set_applies_from_one_sample_on_the_controller_and_the_model
         k_ctrl, k_model = int(switched.findall(ctrl.stderr)[-1]), int(followed.findall(model.stderr)[-1])
         print(f"set after drive sample {before}: the controller switched at {k_ctrl}, the model at {k_model}")
         assert k_ctrl > before and abs(k_ctrl - k_model) <= 1, (before, k_ctrl, k_model)
+        # The model published every sample across the change (those it had published ahead, again).
+        end = k_model + 10
+        probe.wait_for(lambda: _newest_k(probe, rec["model/state"]) >= end, WAIT_S, f"model sample {end}")
+        assert set(range(before, end)) <= set(_ks(probe, rec["model/state"], end)), (before, k_model)
         loop.stop_all_exit_0()
 
 
