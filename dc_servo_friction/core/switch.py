@@ -3,13 +3,14 @@
 The controller owns the loop keys that the model shares (nodes.owner). A change of them must take effect
 on both at the same sample, or the no-load model and the controller would run different loops for a
 while. The rule, of the contract: a change applies from the first sample stamped more than
-:data:`SWITCH_MARGIN` periods after the change. The controller takes the change's time from its
-clock when it accepts the set; the model takes it from the stamp of the controller's
-``/parameter_events`` message, which rclpy takes a few microseconds earlier, so the two agree unless a
-sample instant falls between those two readings, and then differ by one sample. In real time both
-clocks are ROS time, the stamps' time base. In lock-step the controller's clock (``use_sim_time``) follows
-``/clock``, which the drive publishes every ``timing.clock_divider`` samples; a change that lies in the
-past then applies from the next sample on each node.
+:data:`SWITCH_MARGIN` periods after the stamp of the controller's ``/parameter_events`` message that
+announces it. Both nodes read that one message (the controller its own, when it comes back), so both
+take the same sample unless the message reaches one of them only after that sample; each then applies
+the change from its next sample. Until its own message is back, the controller holds the sample of
+its clock when it accepted the set, which is a little later. In real time the stamps are ROS time,
+the clocks' time base. In lock-step the clocks (``use_sim_time``) follow ``/clock``, which the drive
+publishes every ``timing.clock_divider`` samples; a change that lies in the past then applies from
+the next sample of each node.
 """
 
 from __future__ import annotations

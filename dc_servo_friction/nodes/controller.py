@@ -40,6 +40,8 @@ import time
 from collections import deque
 from typing import Any
 
+from rcl_interfaces.msg import ParameterEvent
+from rclpy.qos import qos_profile_parameter_events
 from sensor_msgs.msg import JointState
 
 from dc_servo_friction.contract import JOINT_STATE_FIELDS
@@ -53,7 +55,7 @@ from dc_servo_friction.core.schema import ConfigError
 from dc_servo_friction.core.switch import switch_sample
 from dc_servo_friction.core.timing import NS_PER_S, Gate, StampGate, sample_of
 from dc_servo_friction.nodes.base import ServoNode
-from dc_servo_friction.nodes.messages import check_joint_state, data_qos, joint_state, stamp_of, state_qos
+from dc_servo_friction.nodes.messages import check_joint_state, data_qos, joint_state, stamp_of, state_qos, time_ns
 from dc_servo_friction.nodes.process import StopFlag, run_node, spin_batch
 
 #: Lock-step: how long [s] a fresh controller waits for sample 0 before it answers a later first sample.
@@ -77,6 +79,9 @@ class ControllerNode(ServoNode):
         self.pub_cmd = self.data_publisher(JointState, "drive/command")
         self.pub_comp = self.data_publisher(JointState, "controller/compensation")
         self.follow_epoch()
+        self.create_subscription(
+            ParameterEvent, "/parameter_events", self._on_parameter_event, qos_profile_parameter_events
+        )
         self.sub_state: Any = None
         self.sub_model: Any = None
         self._cmd_msg = joint_state()
@@ -148,9 +153,17 @@ class ControllerNode(ServoNode):
         if self.stepped_k < 0:
             self._switch(config, None)
             return
-        now = self.get_clock().now().nanoseconds
-        change = None if self.epoch_ns is None else now - self.epoch_ns
-        self._staged = (config, switch_sample(change, self.stepped_k, self.dt_s))
+        # The sample of the clock now; its /parameter_events message, a few microseconds older, gives the
+        # sample the model takes, and replaces this one when it comes back (_on_parameter_event).
+        self._staged = (config, self._switch_sample(self.get_clock().now().nanoseconds))
+
+    def _switch_sample(self, change_ns: int) -> int:
+        return switch_sample(None if self.epoch_ns is None else change_ns - self.epoch_ns, self.stepped_k, self.dt_s)
+
+    def _on_parameter_event(self, event: ParameterEvent) -> None:
+        """This node's own change, back from /parameter_events: apply it from the sample its stamp gives."""
+        if self._staged is not None and event.node == self.get_fully_qualified_name():
+            self._staged = (self._staged[0], self._switch_sample(time_ns(event.stamp)))
 
     def _switch(self, config: Config, k: int | None) -> None:
         at = "" if k is None else f" from sample {k}"

@@ -39,7 +39,7 @@ def test_a_change_on_another_clock_applies_from_the_next_sample() -> None:
 
 
 def test_two_readings_microseconds_apart_give_samples_at_most_one_apart() -> None:
-    """The model reads the event's stamp, the controller its clock a little later: at most one sample apart."""
+    """The controller's own clock, read a little after its event's stamp: at most one sample later."""
     for t in range(0, 5 * MS, 997):
         a, b = switch_sample(t, 0, 1e-3), switch_sample(t + 20_000, 0, 1e-3)
         assert 0 <= b - a <= 1
