@@ -53,6 +53,9 @@ def plant_fault_in(text: str) -> str | None:
 
 #: Start of the line with a node's timing report (JSON) that every node prints at shutdown.
 TIMING_JSON = "TIMING_JSON "
+#: Start of the line the real-time drive prints on stdout once a diagnostics period: the in-time fraction of
+#: the last second (``in_time 0.9731``), which `dc-servo run` shows with its progress.
+IN_TIME_LINE = "in_time "
 #: Start of the drive's log message once its loop starts (after all its peers are matched).
 DRIVE_STARTED = "peers up: starting"
 

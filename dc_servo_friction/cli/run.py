@@ -140,6 +140,7 @@ def _watch(system: ServoSystem, timeout: float, show: bool) -> list[tuple[str, i
     """Wait until the reference is done; show its progress; return the nodes that failed (or a timeout)."""
     tty = sys.stderr.isatty()
     ref = system.processes["reference"]
+    drive = system.processes.get("drive")
     start = time.monotonic()
     last_shown = 0.0
     try:
@@ -154,7 +155,10 @@ def _watch(system: ServoSystem, timeout: float, show: bool) -> list[tuple[str, i
             if show and ref.progress is not None and (tty or now - last_shown >= 5.0):
                 last_shown = now
                 t, total = ref.progress
-                sys.stderr.write(f"dc-servo run: sim time {t:8.3f} / {total:.3f} s{chr(13) if tty else chr(10)}")
+                fraction = drive.in_time if drive is not None else None
+                in_time = "" if fraction is None else f", {100 * fraction:5.1f} % in time (last second)"
+                end = chr(13) if tty else chr(10)
+                sys.stderr.write(f"dc-servo run: sim time {t:8.3f} / {total:.3f} s{in_time}{end}")
                 sys.stderr.flush()
             time.sleep(0.05)
     finally:

@@ -151,6 +151,11 @@ class InTimeWindow:
         self._i = (i + 1) % len(ring)
 
     @property
+    def filled(self) -> int:
+        """Ticks in the window."""
+        return self._filled
+
+    @property
     def fraction(self) -> float:
         """In-time ticks / ticks in the window (1.0 while empty)."""
         return self._in_time / self._filled if self._filled else 1.0

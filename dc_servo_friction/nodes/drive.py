@@ -59,7 +59,7 @@ from builtin_interfaces.msg import Time
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
-from dc_servo_friction.contract import DRIVE_STARTED, EPOCH_TOPIC, EXIT_PLANT_FAULT, PLANT_FAULT
+from dc_servo_friction.contract import DRIVE_STARTED, EPOCH_TOPIC, EXIT_PLANT_FAULT, IN_TIME_LINE, PLANT_FAULT
 from dc_servo_friction.core.drive import DcDrive
 from dc_servo_friction.core.params import Config
 from dc_servo_friction.core.sources import SourceGuard
@@ -279,6 +279,8 @@ class DriveNode(ServoNode):
             return 2, f"{self.publishers_on_state} publishers on drive/state"
         if self.safe:
             return 1, "SAFE STATE: 0 V, no fresh command"
+        if not self.lockstep and self.in_time.filled:
+            print(f"{IN_TIME_LINE}{self.in_time.fraction:.4f}", flush=True)  # for dc-servo run's progress
         level, line = self.in_time.level(), self.in_time.describe()
         said = self.in_time.changed()  # said once per change (one call site per severity)
         if said == 2:

@@ -22,7 +22,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import IO, Any
 
-from dc_servo_friction.contract import TIMING_JSON, timing_report_in
+from dc_servo_friction.contract import IN_TIME_LINE, TIMING_JSON, timing_report_in
 from dc_servo_friction.rosenv import SUPERVISOR_ENV
 
 #: Exit code :meth:`NodeProcess.stop` reports for a process it had to SIGKILL after its timeout.
@@ -31,6 +31,8 @@ KILLED_AFTER_TIMEOUT = -9999
 PROGRESS = "progress "
 #: How much of the end of a log [bytes] :attr:`NodeProcess.progress` reads (one line a second).
 PROGRESS_TAIL_BYTES = 4096
+#: Stdout lines kept in the log but not echoed to the terminal (machine-readable, once a second).
+_QUIET = (PROGRESS.encode(), IN_TIME_LINE.encode())
 
 
 class NodeProcess:
@@ -87,12 +89,11 @@ class NodeProcess:
             for line in self.proc.stdout:
                 log.write(line)
                 log.flush()  # line by line: `tail -f` works
-                if not line.startswith(PROGRESS.encode()):
+                if not line.startswith(_QUIET):
                     sys.stderr.write(f"[{self.name}] {line.decode(errors='replace')}")
 
-    @property
-    def progress(self) -> tuple[float, float] | None:
-        """The last ``progress <done>/<total>`` line of the log as (done, total); None before the first."""
+    def _last_word(self, prefix: str) -> str | None:
+        """The word after ``prefix`` on the last line of the log that starts with it; None without one."""
         try:
             with self.log_path.open("rb") as f:
                 f.seek(max(0, f.seek(0, os.SEEK_END) - PROGRESS_TAIL_BYTES))
@@ -100,10 +101,27 @@ class NodeProcess:
         except OSError:
             return None
         for line in reversed(tail.splitlines()):
-            if line.startswith(PROGRESS):
-                with contextlib.suppress(ValueError, IndexError):
-                    done, total = line.split()[1].split("/")
-                    return float(done), float(total)
+            if line.startswith(prefix) and len(line.split()) > 1:
+                return line.split()[1]
+        return None
+
+    @property
+    def progress(self) -> tuple[float, float] | None:
+        """The last ``progress <done>/<total>`` line of the log as (done, total); None before the first."""
+        word = self._last_word(PROGRESS)
+        if word is not None:
+            with contextlib.suppress(ValueError):
+                done, total = word.split("/")
+                return float(done), float(total)
+        return None
+
+    @property
+    def in_time(self) -> float | None:
+        """The real-time drive's last in-time fraction of one second (its ``in_time`` line); None before one."""
+        word = self._last_word(IN_TIME_LINE)
+        if word is not None:
+            with contextlib.suppress(ValueError):
+                return float(word)
         return None
 
     @property
@@ -172,7 +190,7 @@ class NodeProcess:
             lines = (self.stdout if self.err_path is None else self.stdout + self.stderr).splitlines()
         except OSError:
             return ""
-        lines = [ln for ln in lines if not ln.startswith((PROGRESS, TIMING_JSON))]
+        lines = [ln for ln in lines if not ln.startswith((PROGRESS, IN_TIME_LINE, TIMING_JSON))]
         return "\n".join(lines[-n:])
 
     def timing_report(self) -> dict[str, Any]:
