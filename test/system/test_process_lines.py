@@ -30,7 +30,7 @@ def test_the_last_progress_and_in_time_lines_are_read_and_kept_out_of_the_echo(
 ) -> None:
     proc = NodeProcess("drive", [sys.executable, "-c", SCRIPT], dict(os.environ), tmp_path / "drive.log", echo=True)
     assert proc.wait(30.0) == 0
-    proc.stop(timeout=5.0, send=False)  # the reader thread has copied everything
+    proc.finish()  # the reader thread has copied everything
     assert proc.progress == (2.0, 3.0)
     assert proc.in_time is None  # the last in_time line is not a number
     assert proc.tail(10).splitlines() == ["a node's own line"]
