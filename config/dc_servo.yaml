@@ -60,7 +60,7 @@
     reference:
       name: paper
       amplitude: 0.01
-      frequency: 0.0
+      frequency: 0.15915494309189535  # 1 / (2 pi) Hz, the paper's (0: derive from friction.vs)
       periods: 2.0
       duration: 0.0
     analysis:

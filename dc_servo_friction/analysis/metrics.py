@@ -3,6 +3,13 @@
 All inputs are equal-length arrays sampled at the control instants; every metric states its unit.
 Signals read from a bag may hold NaN where a topic had no message for a sample: RMS, max and
 mean values use the finite samples only, fractions count over all samples.
+
+Chatter: the voltage's sample-to-sample change du_k = u_k - u_{k-1} [V]. A compensation that rings
+(an observer near its stability edge, or excited at the presliding resonance sqrt(sigma0 / J))
+lowers the RMS error while the command jumps by volts every period; such a result is not an
+improvement. ``voltage_chatter_v`` is the RMS of du, ``voltage_chatter_fraction`` the share of
+steps with |du| > :data:`CHATTER_STEP_V`, and a run is *chattering* when its
+``voltage_chatter_v`` exceeds :data:`CHATTER_LIMIT_V`.
 """
 
 from __future__ import annotations
@@ -12,6 +19,11 @@ from collections.abc import Mapping
 from dataclasses import asdict, dataclass
 
 import numpy as np
+
+#: A voltage step |u_k - u_{k-1}| above this counts toward ``voltage_chatter_fraction`` [V] (about 1 % of 24 V).
+CHATTER_STEP_V = 0.25
+#: A run whose RMS voltage step exceeds this is chattering [V]; no headline figure may exceed it.
+CHATTER_LIMIT_V = 0.1
 
 
 @dataclass(frozen=True)
@@ -36,6 +48,8 @@ class Metrics:
         compensation_max_v: Max |u_comp| [V].
         compensation_mean_abs_v: Mean |u_comp| [V] (the compensation's effort in the L1 sense).
         voltage_max_v: Max |u_A| [V].
+        voltage_chatter_v: RMS of the sample-to-sample voltage change u_k - u_{k-1} [V].
+        voltage_chatter_fraction: Share of voltage steps with |u_k - u_{k-1}| > CHATTER_STEP_V.
     """
 
     rms_error_rad: float
@@ -55,6 +69,13 @@ class Metrics:
     compensation_max_v: float = math.nan
     compensation_mean_abs_v: float = math.nan
     voltage_max_v: float = math.nan
+    voltage_chatter_v: float = math.nan
+    voltage_chatter_fraction: float = math.nan
+
+    @property
+    def chattering(self) -> bool:
+        """True if the RMS voltage step exceeds :data:`CHATTER_LIMIT_V` (False when unknown)."""
+        return is_chattering(self.voltage_chatter_v)
 
     def as_dict(self) -> dict[str, float | int]:
         """Plain dict for JSON."""
@@ -67,6 +88,11 @@ def ratio_vs_none(none_error: float, error: float) -> float:
     Both errors in the same unit (e.g. RMS tracking error [rad]); NaN if ``error`` is not > 0.
     """
     return none_error / error if error > 0 else math.nan
+
+
+def is_chattering(voltage_chatter_v: float) -> bool:
+    """True if an RMS voltage step [V] exceeds :data:`CHATTER_LIMIT_V` (False for NaN: unknown)."""
+    return voltage_chatter_v > CHATTER_LIMIT_V
 
 
 def _finite(x: np.ndarray) -> np.ndarray:
@@ -88,6 +114,14 @@ def _max_abs(x: np.ndarray) -> float:
 def _mean_abs(x: np.ndarray) -> float:
     x = _finite(x)
     return float(np.mean(np.abs(x))) if x.size else math.nan
+
+
+def chatter(voltage: np.ndarray) -> tuple[float, float]:
+    """Return (RMS of u_k - u_{k-1} [V], share of |u_k - u_{k-1}| > CHATTER_STEP_V) over the finite steps."""
+    du = _finite(np.diff(np.asarray(voltage, float)))
+    if not du.size:
+        return math.nan, math.nan
+    return float(np.sqrt(np.mean(np.square(du)))), float(np.mean(np.abs(du) > CHATTER_STEP_V))
 
 
 def _period(signals: Mapping[str, np.ndarray], dt_s: float | None) -> float:
@@ -147,6 +181,7 @@ def compute(
     dt = _period(signals, dt_s)
     duration = n * dt if n else 0.0
     stuck_frac = float(np.mean(stuck)) if n else 0.0
+    chatter_v, chatter_frac = chatter(voltage) if voltage is not None else (math.nan, math.nan)
     return Metrics(
         rms_error_rad=_rms(err),
         max_error_rad=_max_abs(err) if n else math.nan,
@@ -165,4 +200,6 @@ def compute(
         compensation_max_v=_max_abs(np.asarray(u_comp, float)) if u_comp is not None else math.nan,
         compensation_mean_abs_v=_mean_abs(np.asarray(u_comp, float)) if u_comp is not None else math.nan,
         voltage_max_v=_max_abs(np.asarray(voltage, float)) if voltage is not None else math.nan,
+        voltage_chatter_v=chatter_v,
+        voltage_chatter_fraction=chatter_frac,
     )

@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 
 from dc_servo_friction.analysis.diagnostics import KeyStats, diagnostics_summary, drive_median, drive_values
-from dc_servo_friction.analysis.metrics import Metrics, compute, ratio_vs_none
+from dc_servo_friction.analysis.metrics import CHATTER_LIMIT_V, CHATTER_STEP_V, Metrics, compute, ratio_vs_none
 from dc_servo_friction.bag.align import read_bag
 from dc_servo_friction.bag.reader import resolve_bags
 from dc_servo_friction.bag.run_data import RunData
@@ -340,6 +340,9 @@ def format_bag(r: BagReport) -> str:
         f"saturated {_fmt(m.saturated_time_s, '.4f')} s ({_fmt(100 * m.saturated_fraction, '.1f')} %)",
         f"  effort           u_comp RMS {_fmt(m.compensation_rms_v)} V   max {_fmt(m.compensation_max_v)} V   "
         f"u_A RMS {_fmt(m.voltage_rms_v)} V   max {_fmt(m.voltage_max_v)} V",
+        f"  chatter          du RMS {_fmt(m.voltage_chatter_v, '.3g')} V   "
+        f"|du| > {CHATTER_STEP_V:g} V in {_fmt(100 * m.voltage_chatter_fraction, '.1f')} % of steps"
+        + ("   CHATTERING" if m.chattering else ""),
     ]
     if math.isfinite(r.ratio_rms):
         lines.append(f"  vs none          RMS {_ratio(r.ratio_rms)}   max {_ratio(r.ratio_max)}")
@@ -382,7 +385,7 @@ def comparison_table(reports: Sequence[BagReport]) -> str:
     head = (
         f"{'bag':<28} {'mode':<18} {'timing':<9} {'RMS e [rad]':>11} {'max e [rad]':>11} {'final e':>10} "
         f"{'RMS vs none':>11} {'max vs none':>11} {'dev. model':>10} {'stuck [s]':>9} {'sat [s]':>8} "
-        f"{'u_comp RMS':>10} {'rate [Hz]':>9} {'lat p99':>8}"
+        f"{'u_comp RMS':>10} {'du [V]':>8} {'rate [Hz]':>9} {'lat p99':>8}"
     )
     lines = [head, "-" * len(head)]
     for r in reports:
@@ -392,17 +395,21 @@ def comparison_table(reports: Sequence[BagReport]) -> str:
         name = name if len(name) <= 28 else "..." + name[-25:]
         rate = r.loop.achieved_rate_hz if r.loop is not None else math.nan
         lat = r.loop.latency_p99_ms if r.loop is not None else math.nan
+        chat = _fmt(m.voltage_chatter_v, ".3f") + ("!" if m.chattering else " ")
         lines.append(
             f"{name:<28} {r.compensation_mode:<18} {r.timing_mode:<9} {_fmt(m.rms_error_rad, '11.3e')} "
             f"{_fmt(m.max_error_rad, '11.3e')} {_fmt(m.final_error_rad, '10.2e')} {_ratio(r.ratio_rms):>11} "
             f"{_ratio(r.ratio_max):>11} {_fmt(m.model_rms_error_rad, '10.2e')} {_fmt(m.stuck_time_s, '9.4f')} "
-            f"{_fmt(m.saturated_time_s, '8.4f')} {_fmt(m.compensation_rms_v, '10.3e')} {_fmt(rate, '9.1f'):>9} "
+            f"{_fmt(m.saturated_time_s, '8.4f')} {_fmt(m.compensation_rms_v, '10.3e')} {chat:>8} "
+            f"{_fmt(rate, '9.1f'):>9} "
             f"{_fmt(lat, '8.3f'):>8}"
         )
     if not any(r.compensation_mode == "none" for r in reports):
         lines.append("(no bag ran without compensation: no improvement ratios)")
     else:
         lines.append("ratios: error of the `none` bag divided by this bag's (higher is better); lat p99 in ms")
+    if any(r.metrics.chattering for r in reports):
+        lines.append(f"!: chattering, RMS voltage step du > {CHATTER_LIMIT_V:g} V (not a clean improvement)")
     return "\n".join(lines)
 
 

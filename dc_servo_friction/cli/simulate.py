@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from dc_servo_friction import strictjson
-from dc_servo_friction.analysis.metrics import ratio_vs_none
+from dc_servo_friction.analysis.metrics import CHATTER_LIMIT_V, is_chattering, ratio_vs_none
 from dc_servo_friction.cli.common import (
     CliError,
     Progress,
@@ -84,7 +84,7 @@ def _table(rows: list[dict[str, object]]) -> str:
             base[(r["reference"], r["amplitude_rad"])] = float(r["rms_error_rad"])  # type: ignore[arg-type]
     head = (
         f"{'reference':<14} {'A [rad]':>8} {'mode':<18} {'Kp [V/rad]':>10} {'RMS e [rad]':>12} "
-        f"{'max e [rad]':>12} {'vs none':>8} {'stuck':>6} {'sat':>6} {'RTF':>7}"
+        f"{'max e [rad]':>12} {'vs none':>8} {'du [V]':>8} {'stuck':>6} {'sat':>6} {'RTF':>7}"
     )
     lines = [head, "-" * len(head)]
     for r in rows:
@@ -93,10 +93,16 @@ def _table(rows: list[dict[str, object]]) -> str:
         vs_none = ratio_vs_none(ref, rms) if ref is not None else float("nan")
         ratio = f"{vs_none:7.1f}x" if np.isfinite(vs_none) else "      -"
         kp = f"{float(r['kp_v_per_rad']):.4g}" + ("*" if r["kp_clamped"] else "")  # type: ignore[arg-type]
+        du = float(r["voltage_chatter_v"])  # type: ignore[arg-type]
+        chat = f"{du:.3f}" + ("!" if is_chattering(du) else " ")
         lines.append(
             f"{r['reference']!s:<14} {float(r['amplitude_rad']):>8.0e} {r['mode']!s:<18} {kp:>10} {rms:>12.3e} "  # type: ignore[arg-type]
-            f"{float(r['max_error_rad']):>12.3e} {ratio:>8} {float(r['stuck_fraction']):>6.1%} "  # type: ignore[arg-type]
+            f"{float(r['max_error_rad']):>12.3e} {ratio:>8} {chat:>8} {float(r['stuck_fraction']):>6.1%} "  # type: ignore[arg-type]
             f"{float(r['saturated_fraction']):>6.1%} {float(r['realtime_factor']):>6.0f}x"  # type: ignore[arg-type]
+        )
+    if any(is_chattering(float(r["voltage_chatter_v"])) for r in rows):  # type: ignore[arg-type]
+        lines.append(
+            f"! chattering: RMS sample-to-sample voltage change du > {CHATTER_LIMIT_V:g} V (not a clean improvement)"
         )
     if any(r["kp_clamped"] for r in rows):
         lines.append("* Kp clamped to the margin limit of the no-load loop (control.stability_policy = clamp)")

@@ -1,8 +1,10 @@
 """Reference trajectories theta_ref(t) [rad] and omega_ref(t) [rad/s].
 
-* ``paper``: the worst case of Figs. 2-3, A sin(2 pi f t), two periods, with
-  f = vs / (10 * 2 pi * 1e-2 rad) so that at A = 1e-2 rad the peak velocity is vs/10 and the
-  velocity reverses in the Stribeck regime.
+* ``paper``: the worst case of Figs. 2-3, A sin(2 pi f t), two periods, with f = 1/(2 pi) Hz stated
+  in the schema's default: vs / (10 * 2 pi * 1e-2 rad) at the paper's vs = 0.1 rad/s, so that at
+  A = 1e-2 rad the peak velocity is vs/10 and the velocity reverses in the Stribeck regime. A change
+  of ``friction.vs`` does not move it; ``reference.frequency = 0`` derives f from ``friction.vs`` by
+  that formula instead.
 * ``sine``: A (1 - cos(2 pi f t)), the same shape started at rest.
 * ``trapezoid``: per period six equal segments: smooth ramp 0 -> A, hold, ramp A -> -A, hold,
   ramp -A -> 0, hold (holds show stick-slip and steady-state error; ramps have zero velocity

@@ -21,6 +21,10 @@ from dc_servo_friction.core.names import (
 )
 from dc_servo_friction.core.schema.spec import ConfigError, ParamSpec, Value, check_value, nearest
 
+# The paper's reference frequency, stated rather than derived from friction.vs (so a change of the plant's
+# friction does not move the reference): vs / (10 * 2 pi * 1e-2 rad) at the paper's vs = 0.1 rad/s, i.e. a
+# peak reference velocity of vs / 10 at 1e-2 rad, where the velocity reverses in the Stribeck regime.
+_PAPER_FREQUENCY_HZ = 1.0 / (2.0 * math.pi)
 _SIGMA1_DEFAULT = math.sqrt(1.0e3 * 2.0e-4)  # sqrt(sigma0 * J) at the default plant: damping ratio 0.5
 
 
@@ -144,7 +148,14 @@ SCHEMA: tuple[ParamSpec, ...] = (
         choices=REFERENCE_NAMES,
     ),
     ParamSpec("reference.amplitude", 1.0e-2, "rad", "amplitude A (paper: 1e-2 rad)", low=0.0, low_open=True),
-    ParamSpec("reference.frequency", 0.0, "Hz", "frequency; 0 = the paper's vs / (10 * 2 pi * 1e-2 rad)", low=0.0),
+    ParamSpec(
+        "reference.frequency",
+        _PAPER_FREQUENCY_HZ,
+        "Hz",
+        "frequency (paper: 1/(2 pi) Hz, peak velocity vs/10 at 1e-2 rad); 0 = derive from friction.vs as "
+        "vs / (10 * 2 pi * 1e-2 rad)",
+        low=0.0,
+    ),
     ParamSpec("reference.periods", 2.0, "", "number of periods", low=0.0, low_open=True),
     ParamSpec("reference.duration", 0.0, "s", "run length; 0 = periods / frequency", low=0.0),
     # --- analysis thresholds
