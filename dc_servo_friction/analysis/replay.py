@@ -88,13 +88,14 @@ def replay(run: RunData, tolerance_v: float = DEFAULT_TOLERANCE_V) -> ReplayResu
             msg = f"{run.path}: bag has no {topic} messages; nothing to replay"
             raise BagError(msg)
     notes: list[str] = []
-    kp = gain_for(cfg).kp
+    decision = gain_for(cfg)
+    kp = decision.kp
     recorded = run.custom_json("gain")
     if isinstance(recorded, dict) and "kp" in recorded:
         rec_kp = float(recorded["kp"])
         if not math.isclose(rec_kp, kp, rel_tol=1e-12, abs_tol=0.0):
             notes.append(f"recorded Kp {rec_kp!r} V/rad differs from the recomputed {kp!r} V/rad (recomputed used)")
-    ctrl = PositionController(cfg, kp)
+    ctrl = PositionController.guarded(cfg, decision)
     uses_model = ctrl.mode == "model_following"
     sig = run.signals
     n = run.stamp_ns.size

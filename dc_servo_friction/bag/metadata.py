@@ -63,6 +63,10 @@ def gain_json(gain: GainDecision) -> str:
             "limit": gain.limit,
             "clamped": gain.clamped,
             "margins": asdict(gain.margins),
+            "tau_q": gain.tau_q,
+            "comp_gain": gain.comp_gain,
+            "guard_note": gain.guard_note,
+            "loop": gain.loop.as_dict() if gain.loop is not None else None,
         }
     )
 

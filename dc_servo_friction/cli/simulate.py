@@ -183,6 +183,8 @@ def run(args: argparse.Namespace) -> int:
         if len(amplitudes) == 1
         else ""
     )
+    for note in dict.fromkeys(str(r["guard_note"]) for r in rows if r["guard_note"]):
+        print(note)
     print(_table(rows))
     if out_dir is not None:
         print(f"bags written to {out_dir}/")

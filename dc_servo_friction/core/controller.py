@@ -16,6 +16,13 @@ Compensation modes (``compensation.mode``):
 
   i.e. a voltage-domain disturbance observer; Q(s) = 1/(tau_q s + 1)^2 makes every derivative
   proper (:class:`~dc_servo_friction.core.filters.QFilter`).
+  The estimate d_k = Q[u_hat_A] - Q[u_A0] lags the disturbance by about 2 tau_q (1 - Q(s) = 2 tau_q s
+  + O(s^2)); that lag acts as a viscous term of (R_A / K_phi) sigma 2 tau_q against any stiff load,
+  which in presliding (the bristle spring) is far larger than Kp. ``compensation.lead_factor`` = lambda
+  applies the lead a = lambda 2 tau_q on the estimate's last step, u_comp = gain (d_k + (a / dt)
+  (d_k - d_{k-1})), which cancels that first-order lag for lambda = 1 (0: the paper's eq. 10). The
+  lead is built from the same measured signals; whether a tau_q and lead keep the loop stable is
+  decided by the whole-loop check (:mod:`.loop`, :mod:`.guard`).
   With ``u_hat_source = command``, u_hat_A is the voltage the drive applied over the period that
   ended at the sample instead of eq. 9 on the measured current: eq. 9 on the true drive
   reconstructs exactly that voltage, but with a wrong R_A the measured form closes a positive loop
@@ -61,7 +68,7 @@ from dc_servo_friction.core.kernel import Coefficients, State, kernel
 from dc_servo_friction.core.lugre import LuGreObserver, observer_update
 from dc_servo_friction.core.names import COMPENSATION_MODES
 from dc_servo_friction.core.params import Config, ControlParams, DriveParams
-from dc_servo_friction.core.schedule import controller_tf
+from dc_servo_friction.core.schedule import GainDecision, controller_tf
 
 #: The compensation modes (:data:`~dc_servo_friction.core.names.COMPENSATION_MODES`).
 MODES = COMPENSATION_MODES
@@ -74,7 +81,7 @@ _FOLLOWING = float(MODES.index("model_following"))
 _INTEGRAL = float(MODES.index("integral"))
 _LUGRE = float(MODES.index("lugre_feedforward"))
 #: Length of the controller state vector of :func:`controller_step`.
-STATE_SIZE = 12
+STATE_SIZE = 13
 
 
 @kernel
@@ -112,14 +119,15 @@ def controller_step(  # noqa: PLR0917 - the kernel takes every signal and vector
     Args:
         k: Scalars (:meth:`PositionController.coefficients` layout: mode code, Kp, dt, voltage
             limit, compensation gain, command source, fade factor, LuGre on, omega_i, R_A, L_A,
-            K_phi, J / K_phi).
+            K_phi, J / K_phi, lead a / dt).
         kq: Q filter coefficients (:func:`~dc_servo_friction.core.filters.qfilter_update`).
         kl: LuGre observer coefficients (:func:`~dc_servo_friction.core.lugre.observer_update`).
         cb: Numerator of C(z).
         ca: Denominator of C(z).
         cs: State of C(z) (updated in place).
         s: Controller state (updated in place): Q states of current, omega and command (two each),
-            LuGre z, integral, last u_comp, u_{k-1}, u_{k-2}, sign of the last saturation.
+            LuGre z, integral, last u_comp, u_{k-1}, u_{k-2}, sign of the last saturation, last
+            estimate d_{k-1} of inverse_model (NaN: none yet after a resume).
         reference: theta_ref [rad].
         theta: Measured position [rad].
         omega: Measured velocity [rad/s].
@@ -131,7 +139,7 @@ def controller_step(  # noqa: PLR0917 - the kernel takes every signal and vector
     Returns:
         (voltage, u_ctrl, u_comp, error, saturated, fallback): the fields of :class:`ControlOutput`.
     """
-    mode, kp, dt, lim, comp_gain, command_source, fade, lugre_on, wi, r_a, l_a, k_phi, j_per_k = k
+    mode, kp, dt, lim, comp_gain, command_source, fade, lugre_on, wi, r_a, l_a, k_phi, j_per_k, lead = k
     error = reference - theta
     p_in = kp * error
     fallback = False
@@ -150,7 +158,11 @@ def controller_step(  # noqa: PLR0917 - the kernel takes every signal and vector
             s[0], s[1], qi, dqi, _ = qfilter_update(kq, s[0], s[1], current)
             u_hat = eq9_voltage(r_a, l_a, k_phi, qi, dqi, qw)
         u_a0 = eq9_voltage(r_a, l_a, k_phi, j_per_k * dqw, j_per_k * ddqw, qw)
-        u_comp = comp_gain * (u_hat - u_a0)
+        estimate = u_hat - u_a0
+        # The lead extrapolates the estimate by its last step (none on the first sample after a resume).
+        last = s[12] if math.isfinite(s[12]) else estimate
+        s[12] = estimate
+        u_comp = comp_gain * (estimate + lead * (estimate - last))
     elif mode == _FOLLOWING:
         if not has_model:
             fallback = True
@@ -199,7 +211,8 @@ class ControlOutput(NamedTuple):
 
 
 @functools.lru_cache(maxsize=256)
-def _discrete_controller_tf(drive: DriveParams, control: ControlParams) -> tuple[tuple[float, ...], tuple[float, ...]]:
+def discrete_controller_tf(drive: DriveParams, control: ControlParams) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    """(b, a) of C(z) = Tustin(H_R H_inv) for the nominal drive, as the controller runs it."""
     # The scipy design costs more than a compiled run; sweeps and mode comparisons build many
     # controllers of the same (frozen, hashable) nominal drive, so each design is made once.
     b, a = tustin_tf(*controller_tf(drive, control), control.dt_s)
@@ -209,13 +222,25 @@ def _discrete_controller_tf(drive: DriveParams, control: ControlParams) -> tuple
 class PositionController:
     """P (scheduled gain) -> H_R -> H_inv plus compensation; see the module docstring."""
 
-    def __init__(self, config: Config, kp: float, mode: str | None = None) -> None:
+    def __init__(
+        self,
+        config: Config,
+        kp: float,
+        mode: str | None = None,
+        *,
+        tau_q: float = math.nan,
+        comp_gain: float = math.nan,
+    ) -> None:
         """Create the controller at rest.
 
         Args:
             config: Validated configuration; the controller uses the nominal drive.
-            kp: P gain [V/rad], normally from :func:`~dc_servo_friction.core.schedule.schedule_gain`.
+            kp: P gain [V/rad], normally from :func:`~dc_servo_friction.core.engine.gain_for`.
             mode: Compensation mode (default ``config.compensation.mode``).
+            tau_q: Q filter time constant [s], normally the guarded ``GainDecision.tau_q``; NaN takes the
+                configured one of the mode.
+            comp_gain: Compensation gain, normally the guarded ``GainDecision.comp_gain``; NaN takes
+                ``compensation.gain``.
         """
         mode = config.compensation.mode if mode is None else mode
         if mode not in MODES:
@@ -230,10 +255,13 @@ class PositionController:
         self.drive = config.nominal_drive
         self.dt_s = config.control.dt_s
         self.voltage_limit = config.drive.voltage_limit
-        self.comp_gain = config.compensation.gain
-        self._c = DiscreteTF(*_discrete_controller_tf(self.drive, config.control))
+        self.comp_gain = comp_gain if math.isfinite(comp_gain) else config.compensation.gain
+        self._c = DiscreteTF(*discrete_controller_tf(self.drive, config.control))
         comp = config.compensation
-        tau_q = comp.tau_q_model_following if mode == "model_following" else comp.tau_q
+        if not math.isfinite(tau_q):
+            tau_q = comp.tau_q_model_following if mode == "model_following" else comp.tau_q
+        #: The Q filter time constant [s] this controller runs with.
+        self.tau_q = tau_q
         #: The Q filter's coefficients (current, omega and command share them; their states are in ``state``).
         self._q_rest = QFilter(tau_q, self.dt_s)  # its steady states restart the Q states (resume)
         self.q_coefficients = self._q_rest.coefficients
@@ -259,10 +287,16 @@ class PositionController:
             d.L_A,
             d.K_phi,
             d.J / d.K_phi,
+            comp.lead_factor * 2.0 * tau_q / self.dt_s,
         )
         #: The state vector of :func:`controller_step`.
         self.state = [0.0] * STATE_SIZE
         self.reset()
+
+    @classmethod
+    def guarded(cls, config: Config, decision: GainDecision) -> PositionController:
+        """The controller a gain decision asks for: its Kp, and the whole-loop guard's tau_q and compensation gain."""
+        return cls(config, decision.kp, tau_q=decision.tau_q, comp_gain=decision.comp_gain)
 
     @property
     def tf(self) -> DiscreteTF:
@@ -306,6 +340,7 @@ class PositionController:
             q.reset(value)
             st[2 * j], st[2 * j + 1] = q.x0, q.x1
         st[6] = 0.0  # LuGre observer at rest
+        st[12] = math.nan  # no lead on the first estimate after the gap
         st[9] = st[10] = u
         st[11] = 0.0
 

@@ -55,14 +55,18 @@ class DriveSample(NamedTuple):
 
 # The matrix exponential is the costly part of a drive's set-up; a sweep over other keys repeats it.
 @functools.lru_cache(maxsize=256)
-def discretize_linear(drive: DriveParams, damping: float, h: float) -> tuple[tuple[float, ...], ...]:
+def discretize_linear(
+    drive: DriveParams, damping: float, h: float, stiffness: float = 0.0
+) -> tuple[tuple[float, ...], ...]:
     """Exact ZOH discretization of the linear drive over h [s].
 
-    State (theta, omega, i_A), inputs (u_A [V], T [N*m]), damping [N*m*s/rad] on omega.
+    State (theta, omega, i_A), inputs (u_A [V], T [N*m]), damping [N*m*s/rad] on omega and
+    stiffness [N*m/rad] on theta (a load torque stiffness * theta + damping * omega).
     Returns the 3x5 matrix [Phi | Gamma] as nested tuples of floats.
     """
     a = np.zeros((5, 5))
     a[0, 1] = 1.0
+    a[1, 0] = -stiffness / drive.J
     a[1, 1] = -damping / drive.J
     a[1, 2] = drive.K_phi / drive.J
     a[1, 4] = -1.0 / drive.J

@@ -30,6 +30,7 @@ from dc_servo_friction.core import jit
 from dc_servo_friction.core.compiled import ROW as _ROW
 from dc_servo_friction.core.controller import PositionController
 from dc_servo_friction.core.drive import DcDrive
+from dc_servo_friction.core.guard import guard
 from dc_servo_friction.core.names import ENGINE_BACKENDS
 from dc_servo_friction.core.noload import NoLoadLoop
 from dc_servo_friction.core.params import Config, FrictionParams
@@ -84,8 +85,8 @@ def scale_of(config: Config) -> float:
 
 
 def gain_for(config: Config) -> GainDecision:
-    """Schedule Kp for this configuration's reference (eq. 11, margins enforced)."""
-    return _schedule_gain(config.nominal_drive, config.control, scale_of(config))
+    """Schedule Kp for this configuration's reference (eq. 11), then guard the whole loop (:func:`.guard.guard`)."""
+    return guard(config, _schedule_gain(config.nominal_drive, config.control, scale_of(config)))
 
 
 # The margin search costs far more than a compiled run; sweeps and mode comparisons repeat it with
@@ -125,7 +126,7 @@ def simulate(
     decision = gain_for(config)
     drive = DcDrive(config.drive, config.friction if plant_friction is None else plant_friction, dt)
     model = NoLoadLoop(config, decision.kp)
-    ctrl = PositionController(config, decision.kp)
+    ctrl = PositionController.guarded(config, decision)
     n = len(traj)
     meta: dict[str, object] = {"backend": backend}
     if backend == "compiled":

@@ -160,7 +160,7 @@ def simulate_faults(
     decision = gain_for(config)
     drive = DcDrive(config.drive, config.friction, dt)
     model = NoLoadLoop(config, decision.kp)
-    ctrl = PositionController(config, decision.kp)
+    ctrl = PositionController.guarded(config, decision)
     latch = CommandLatch(dt, command_timeout_s)
     uses_model = ctrl.mode == "model_following"
     n = len(traj)

@@ -73,7 +73,7 @@ def check_numerics(config: Config) -> None:
         with warnings.catch_warnings(), np.errstate(all="raise"):
             warnings.simplefilter("error", RuntimeWarning)
             decision = gain_for(config)
-            PositionController(config, decision.kp)
+            PositionController.guarded(config, decision)
             NoLoadLoop(config, decision.kp).step(0.0)
             for u in (config.drive.voltage_limit, -config.drive.voltage_limit):
                 drive = DcDrive(config.drive, config.friction, config.control.dt_s)

@@ -142,6 +142,8 @@ class ControlParams(_SchemaGroup, group="control"):
     stability_policy: str = _default("control.stability_policy")
     min_gain_margin_db: float = _default("control.min_gain_margin_db")
     min_phase_margin_deg: float = _default("control.min_phase_margin_deg")
+    plant_error: float = _default("control.plant_error")
+    family_min_gain_margin_db: float = _default("control.family_min_gain_margin_db")
     integral_wi: float = _default("control.integral_wi")
 
     def _check(self) -> None:
@@ -166,6 +168,7 @@ class CompensationParams(_SchemaGroup, group="compensation"):
 
     mode: str = _default("compensation.mode")
     tau_q: float = _default("compensation.tau_q")
+    lead_factor: float = _default("compensation.lead_factor")
     tau_q_model_following: float = _default("compensation.tau_q_model_following")
     u_hat_source: str = _default("compensation.u_hat_source")
     gain: float = _default("compensation.gain")

@@ -20,13 +20,18 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy import signal
 
 from dc_servo_friction.core.params import ControlParams, DriveParams
 from dc_servo_friction.core.schema import ConfigError
+
+if TYPE_CHECKING:
+    from dc_servo_friction.core.loop import LoopCheck
 
 
 def controller_tf(drive: DriveParams, control: ControlParams) -> tuple[list[float], list[float]]:
@@ -80,13 +85,77 @@ class Margins:
         return self.max_pole_radius < 1.0
 
 
-def _frequency_grid(dt_s: float) -> np.ndarray:
+def frequency_grid(dt_s: float, *, coarse: bool = False) -> np.ndarray:
+    """Frequencies [rad/s] from 1e-3 rad/s to Nyquist for the margin search (``coarse``: a quarter of them)."""
     nyquist = math.pi / dt_s
+    n_log, n_lin = (1000, 501) if coarse else (4000, 2001)
     # Log spacing for the crossover, plus a fine linear band up to and including Nyquist, where folded
     # poles can make the phase cross -180 deg again.
     return np.unique(
-        np.concatenate([np.logspace(-3.0, math.log10(nyquist), 4000), np.linspace(0.9 * nyquist, nyquist, 2001)])
+        np.concatenate([np.logspace(-3.0, math.log10(nyquist), n_log), np.linspace(0.9 * nyquist, nyquist, n_lin)])
     )
+
+
+def negative_real_crossings(at: Callable[[float], complex], w: np.ndarray, resp: np.ndarray) -> tuple[float, ...]:
+    """Real parts (< 0) of a loop response where it crosses the negative real axis.
+
+    ``resp`` is the response on the grid ``w`` [rad/s], ``at`` the exact response at one frequency;
+    each sign change of the imaginary part on the grid is refined on ``at`` (bisection), so the
+    margins do not depend on the grid.
+    """
+    crossings = []
+    im_, re_ = resp.imag, resp.real
+    for j in np.nonzero(np.diff(np.sign(im_)) != 0)[0]:
+        if re_[j] >= 0.0 and re_[j + 1] >= 0.0:
+            continue  # a crossing of the positive real axis sets no gain margin
+        lo, hi = float(w[j]), float(w[j + 1])
+        im_lo = im_[j]
+        for _ in range(50):  # refine the crossing on the exact response, not the grid
+            mid = 0.5 * (lo + hi)
+            im_mid = at(mid).imag
+            if (im_mid > 0.0) == (im_lo > 0.0):
+                lo, im_lo = mid, im_mid
+            else:
+                hi = mid
+        re_x = at(0.5 * (lo + hi)).real
+        if re_x < 0.0:
+            crossings.append(re_x)
+    return tuple(crossings)
+
+
+def phase_margin(mag: np.ndarray, phase: np.ndarray, w: np.ndarray) -> tuple[float, float]:
+    """(phase margin [deg], crossover [rad/s]): the smallest over every crossing of |L| = 1 on the grid w.
+
+    ``mag`` and ``phase`` [rad] are the loop's magnitude and unwrapped phase on w; inf and 0 without
+    a gain crossover.
+    """
+    pm_deg, wc = math.inf, 0.0
+    for j in np.nonzero(np.diff(np.sign(mag - 1.0)))[0]:
+        frac = math.log(1.0 / mag[j]) / math.log(mag[j + 1] / mag[j])
+        ph = phase[j] + frac * (phase[j + 1] - phase[j])
+        pm = math.degrees(ph + math.pi)
+        pm = (pm + 180.0) % 360.0 - 180.0  # distance of the crossover phase from -180 deg
+        if pm < pm_deg:
+            pm_deg, wc = pm, float(w[j] * (w[j + 1] / w[j]) ** frac)
+    return pm_deg, wc
+
+
+def response_margins(gain: Callable[[np.ndarray], np.ndarray], w: np.ndarray) -> tuple[float, float, float]:
+    """Return (gain margin [dB], phase margin [deg], crossover [rad/s]) of a negative-feedback loop gain.
+
+    ``gain`` maps frequencies [rad/s] to the complex loop gain; w is the search grid. The margins are
+    the smallest over all crossings (:func:`negative_real_crossings`, :func:`phase_margin`); no
+    phase crossing gives GM = inf, no gain crossover PM = inf.
+    """
+    resp = gain(w)
+
+    def at(freq: float) -> complex:
+        return complex(gain(np.array([freq]))[0])
+
+    crossings = negative_real_crossings(at, w, resp)
+    gm_db = min((-20.0 * math.log10(-re_x) for re_x in crossings), default=math.inf)
+    pm_deg, wc = phase_margin(np.abs(resp), np.unwrap(np.angle(resp)), w)
+    return gm_db, pm_deg, wc
 
 
 @dataclass(frozen=True)
@@ -99,7 +168,7 @@ class UnitLoop:
     Attributes:
         num: Numerator in z of the unit-gain loop.
         den: Denominator in z.
-        w: Frequency grid [rad/s] (:func:`_frequency_grid`).
+        w: Frequency grid [rad/s] (:func:`frequency_grid`).
         mag: |C P z^-1| on the grid.
         phase: Unwrapped phase [rad] on the grid, on the branch that starts near -90 deg.
         negative_real: Real parts (< 0) of the loop where its phase crosses -180 deg (refined on
@@ -117,7 +186,7 @@ class UnitLoop:
     def of(cls, drive: DriveParams, control: ControlParams) -> UnitLoop:
         """The unit-gain loop of ``drive`` under ``control``."""
         num, den = open_loop(drive, control)
-        w = _frequency_grid(control.dt_s)
+        w = frequency_grid(control.dt_s)
         z = np.exp(1j * w * control.dt_s)
         resp = np.polyval(num, z) / np.polyval(den, z)
         phase = np.unwrap(np.angle(resp))
@@ -130,22 +199,7 @@ class UnitLoop:
 
         # Every crossing of the negative real axis (the phase may pass -180 deg, -540 deg, ... when
         # omega_c lies near or beyond Nyquist).
-        crossings = []
-        im_ = resp.imag
-        for j in np.nonzero(np.diff(np.sign(im_)) != 0)[0]:
-            lo, hi = float(w[j]), float(w[j + 1])
-            im_lo = im_[j]
-            for _ in range(50):  # refine the crossing on the exact response, not the grid
-                mid = 0.5 * (lo + hi)
-                im_mid = at(mid).imag
-                if (im_mid > 0.0) == (im_lo > 0.0):
-                    lo, im_lo = mid, im_mid
-                else:
-                    hi = mid
-            re_x = at(0.5 * (lo + hi)).real
-            if re_x < 0.0:
-                crossings.append(re_x)
-        return cls(num, den, w, np.abs(resp), phase, tuple(crossings))
+        return cls(num, den, w, np.abs(resp), phase, negative_real_crossings(at, w, resp))
 
     def margins(self, kp: float) -> Margins:
         """Gain and phase margins and the closed-loop pole radius at gain ``kp`` [V/rad]."""
@@ -154,15 +208,7 @@ class UnitLoop:
         crossings = self.negative_real if kp > 0.0 else ()
         gm_db = min((-20.0 * (math.log10(kp) + math.log10(-re_x)) for re_x in crossings), default=math.inf)
         # Phase margin: the smallest over every gain crossover.
-        mag, phase, w = kp * self.mag, self.phase, self.w
-        pm_deg, wc = math.inf, 0.0
-        for j in np.nonzero(np.diff(np.sign(mag - 1.0)))[0]:
-            frac = math.log(1.0 / mag[j]) / math.log(mag[j + 1] / mag[j])
-            ph = phase[j] + frac * (phase[j + 1] - phase[j])
-            pm = math.degrees(ph + math.pi)
-            pm = (pm + 180.0) % 360.0 - 180.0  # distance of the crossover phase from -180 deg
-            if pm < pm_deg:
-                pm_deg, wc = pm, float(w[j] * (w[j + 1] / w[j]) ** frac)
+        pm_deg, wc = phase_margin(kp * self.mag, self.phase, self.w)
         char = np.polyadd(self.den, kp * self.num)
         radius = float(np.max(np.abs(np.roots(char))))
         return Margins(kp, gm_db, pm_deg, wc, radius)
@@ -245,7 +291,11 @@ class GainDecision:
         requested: Gain the schedule asked for [V/rad].
         limit: Largest gain meeting the margins [V/rad].
         clamped: True if ``kp < requested`` because of the margins.
-        margins: Margins at ``kp``.
+        margins: Margins of the no-load loop at ``kp``.
+        tau_q: Q filter time constant the compensation uses [s] (NaN: no observer, or not guarded).
+        loop: The whole-loop check at ``kp`` and ``tau_q`` (:func:`~dc_servo_friction.core.loop.check_loop`).
+        guard_note: Why the whole-loop guard changed Kp, tau_q or the compensation gain ('' if it did not).
+        comp_gain: Compensation gain the guard chose (NaN: ``compensation.gain`` as configured).
     """
 
     kp: float
@@ -253,13 +303,25 @@ class GainDecision:
     limit: float
     clamped: bool
     margins: Margins
+    tau_q: float = math.nan
+    loop: LoopCheck | None = None
+    guard_note: str = ""
+    comp_gain: float = math.nan
 
     def describe(self) -> str:
-        """One line for logs: gain, margins and whether it was clamped."""
+        """One line for logs: gain, margins, whether it was clamped and what the whole-loop guard did."""
         m = self.margins
         text = f"Kp = {self.kp:.4g} V/rad (GM {m.gain_margin_db:.1f} dB, PM {m.phase_margin_deg:.1f} deg)"
-        if self.clamped:
+        if self.clamped and not self.guard_note:
             text += f"; schedule asked {self.requested:.4g} V/rad, clamped to the margin limit {self.limit:.4g}"
+        if self.loop is not None:
+            gm, pm = self.loop.worst_gain_margin, self.loop.worst_phase_margin
+            text += (
+                f"; whole loop worst GM {gm.gain_margin_db:.1f} dB ({gm.plant} / {gm.regime}), "
+                f"worst PM {pm.phase_margin_deg:.1f} deg ({pm.plant} / {pm.regime})"
+            )
+        if self.guard_note:
+            text += f"; {self.guard_note}"
         return text
 
 

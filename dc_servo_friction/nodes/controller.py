@@ -104,7 +104,7 @@ class ControllerNode(ServoNode):
         """
         decision = gain_for(config)
         try:
-            return decision, PositionController(config, decision.kp)
+            return decision, PositionController.guarded(config, decision)
         except ValueError as exc:
             msg = f"{exc} ({decision.describe()})"
             raise ConfigError(msg) from None

@@ -20,6 +20,9 @@ def result_row(result: RunResult, reference_label: str) -> dict[str, object]:
         "kp_v_per_rad": result.gain.kp,
         "kp_requested_v_per_rad": result.gain.requested,
         "kp_clamped": result.gain.clamped,
+        "tau_q_s": result.gain.tau_q,
+        "guard_note": result.gain.guard_note,
+        "loop_check": result.gain.loop.as_dict() if result.gain.loop is not None else None,
     }
     row.update(m.as_dict())
     row.update(

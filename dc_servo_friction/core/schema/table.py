@@ -95,6 +95,22 @@ SCHEMA: tuple[ParamSpec, ...] = (
         "control.min_phase_margin_deg", 30.0, "deg", "required phase margin of the no-load loop", low=0.0, high=90.0
     ),
     ParamSpec(
+        "control.plant_error",
+        0.2,
+        "",
+        "whole-loop check: relative error of the plant family on R_A, L_A, K_phi and J (0.2: every +-20 % corner)",
+        low=0.0,
+        high=0.9,
+    ),
+    ParamSpec(
+        "control.family_min_gain_margin_db",
+        1.0,
+        "dB",
+        "whole-loop check: gain margin the presliding regime and every plant of the family must keep (and be stable)",
+        low=0.0,
+        high=60.0,
+    ),
+    ParamSpec(
         "control.integral_wi", 10.0, "rad/s", "integral corner omega_i of the PI baseline", low=0.0, low_open=True
     ),
     # --- compensation (eqs. 9-10) and baselines
@@ -113,6 +129,15 @@ SCHEMA: tuple[ParamSpec, ...] = (
         "inverse_model: time constant of the Q filter 1/(tau_q s + 1)^2 on measured signals",
         low=0.0,
         low_open=True,
+    ),
+    ParamSpec(
+        "compensation.lead_factor",
+        0.0,
+        "",
+        "inverse_model: lead a = lead_factor * 2 tau_q on the estimate, u_comp = (1 + a (1 - z^-1) / dt) "
+        "(Q[u_hat_A] - Q[u_A0]); 1 cancels the Q filter's first-order lag 2 tau_q, 0 is the paper's eq. 10",
+        low=0.0,
+        high=4.0,
     ),
     ParamSpec(
         "compensation.tau_q_model_following",
