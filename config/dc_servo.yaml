@@ -36,7 +36,7 @@
     control:
       rate_hz: 1000.0
       T_F: 0.001
-      wc_ratio: 3.0
+      wc_ratio: 12.0
       Kp_schedule: paper
       Kp: 10.0
       Kp_xd: 1.0
@@ -49,10 +49,13 @@
       stability_policy: clamp
       min_gain_margin_db: 6.0
       min_phase_margin_deg: 30.0
+      plant_error: 0.2
+      family_min_gain_margin_db: 1.0
       integral_wi: 10.0
     compensation:
       mode: inverse_model
-      tau_q: 0.0005
+      tau_q: 0.0022
+      lead_factor: 1.0
       tau_q_model_following: 0.05
       u_hat_source: command
       gain: 1.0

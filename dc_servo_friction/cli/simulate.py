@@ -160,6 +160,7 @@ def run(args: argparse.Namespace) -> int:
             except ConfigError as exc:
                 raise CliError(str(exc)) from None
             row = result_row(result, label)
+            row["loop_check"] = result.gain.loop.as_dict() if result.gain.loop is not None else None
             if faults:
                 row["faults"] = result.meta["faults"]
                 row.update(post_fault_metrics(result, faults))

@@ -331,11 +331,32 @@ def nominal_ok(config: Config, kp: float, tau_q: float) -> bool:
 
 
 def loop_key(config: Config) -> Config:
-    """The part of config the loop depends on (reference and analysis reset): the caches' key."""
+    """The part of config the loop depends on: the caches' key.
+
+    Reset to their defaults: the reference and the analysis, the drive's limits, external torque and
+    sub-steps, the friction's Fc, Fs and vs (the presliding regime is sigma0, sigma1 and alpha2 alone),
+    and the compensation of a mode without observer. A sweep over those reuses one check.
+    """
     comp = config.compensation
     if comp.mode not in ("inverse_model", "model_following"):
         comp = CompensationParams(mode="none")
-    return replace(config, reference=ReferenceParams(), analysis=AnalysisParams(), compensation=comp)
+    d, f = DriveParams(), FrictionParams()
+    drive = replace(
+        config.drive,
+        voltage_limit=d.voltage_limit,
+        current_limit=d.current_limit,
+        external_torque=d.external_torque,
+        substeps=d.substeps,
+    )
+    friction = replace(config.friction, Fc=f.Fc, Fs=f.Fs, vs=f.vs)
+    return replace(
+        config,
+        drive=drive,
+        friction=friction,
+        reference=ReferenceParams(),
+        analysis=AnalysisParams(),
+        compensation=comp,
+    )
 
 
 def _plan(config: Config) -> list[tuple[str, DriveParams, str]]:

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
-from scipy import signal
+from scipy import optimize, signal
 
 from dc_servo_friction.core.params import ControlParams, DriveParams
 from dc_servo_friction.core.schema import ConfigError
@@ -100,8 +100,8 @@ def negative_real_crossings(at: Callable[[float], complex], w: np.ndarray, resp:
     """Real parts (< 0) of a loop response where it crosses the negative real axis.
 
     ``resp`` is the response on the grid ``w`` [rad/s], ``at`` the exact response at one frequency;
-    each sign change of the imaginary part on the grid is refined on ``at`` (bisection), so the
-    margins do not depend on the grid.
+    each sign change of the imaginary part on the grid is refined on ``at`` (Brent's method to a
+    relative 1e-13 in frequency), so the margins do not depend on the grid.
     """
     crossings = []
     im_, re_ = resp.imag, resp.real
@@ -109,15 +109,11 @@ def negative_real_crossings(at: Callable[[float], complex], w: np.ndarray, resp:
         if re_[j] >= 0.0 and re_[j + 1] >= 0.0:
             continue  # a crossing of the positive real axis sets no gain margin
         lo, hi = float(w[j]), float(w[j + 1])
-        im_lo = im_[j]
-        for _ in range(50):  # refine the crossing on the exact response, not the grid
-            mid = 0.5 * (lo + hi)
-            im_mid = at(mid).imag
-            if (im_mid > 0.0) == (im_lo > 0.0):
-                lo, im_lo = mid, im_mid
-            else:
-                hi = mid
-        re_x = at(0.5 * (lo + hi)).real
+        if im_[j] == 0.0 or im_[j + 1] == 0.0:
+            w_x = lo if im_[j] == 0.0 else hi
+        else:  # refine the crossing on the exact response, not the grid
+            w_x = float(optimize.brentq(lambda f: at(f).imag, lo, hi, xtol=1e-13 * hi, rtol=4.0 * np.finfo(float).eps))
+        re_x = at(w_x).real
         if re_x < 0.0:
             crossings.append(re_x)
     return tuple(crossings)

@@ -2,11 +2,51 @@
 
 from __future__ import annotations
 
+import math
+
 from dc_servo_friction.analysis.metrics import compute
 from dc_servo_friction.core.engine import RunResult
+from dc_servo_friction.core.loop import LoopCheck
 
 #: Columns that depend on the machine and the moment, not on the run (left out when runs are compared).
 TIMING_COLUMNS: tuple[str, ...] = ("wall_time_s", "realtime_factor", "jit_startup_s", "jit_cache_hit")
+
+
+def loop_columns(loop: LoopCheck | None) -> dict[str, object]:
+    """The whole-loop check as flat columns: verdict, worst-case margins over the family, the true plant's margins.
+
+    The true plant is the drive itself: its own case where the controller's nominal model differs
+    from it, else the nominal case. All NaN (verdict None) without a check.
+    """
+    if loop is None:
+        return dict.fromkeys(LOOP_COLUMNS, math.nan) | {"loop_ok": None}
+    d = loop.as_dict()
+    true = loop.case("true") or loop.cases[0]
+    return {
+        "loop_ok": loop.ok,
+        "loop_worst_gain_margin_db": d["worst_gain_margin_db"],
+        "loop_worst_gain_margin_case": d["worst_gain_margin_case"],
+        "loop_worst_phase_margin_deg": d["worst_phase_margin_deg"],
+        "loop_worst_phase_margin_case": d["worst_phase_margin_case"],
+        "loop_max_pole_radius": d["max_pole_radius"],
+        "true_plant_gain_margin_db": true.gain_margin_db,
+        "true_plant_phase_margin_deg": true.phase_margin_deg,
+        "true_plant_pole_radius": true.max_pole_radius,
+    }
+
+
+#: The columns of :func:`loop_columns`.
+LOOP_COLUMNS: tuple[str, ...] = (
+    "loop_ok",
+    "loop_worst_gain_margin_db",
+    "loop_worst_gain_margin_case",
+    "loop_worst_phase_margin_deg",
+    "loop_worst_phase_margin_case",
+    "loop_max_pole_radius",
+    "true_plant_gain_margin_db",
+    "true_plant_phase_margin_deg",
+    "true_plant_pole_radius",
+)
 
 
 def result_row(result: RunResult, reference_label: str) -> dict[str, object]:
@@ -22,7 +62,7 @@ def result_row(result: RunResult, reference_label: str) -> dict[str, object]:
         "kp_clamped": result.gain.clamped,
         "tau_q_s": result.gain.tau_q,
         "guard_note": result.gain.guard_note,
-        "loop_check": result.gain.loop.as_dict() if result.gain.loop is not None else None,
+        **loop_columns(result.gain.loop),
     }
     row.update(m.as_dict())
     row.update(

@@ -14,7 +14,15 @@ from dc_servo_friction.core.schema import ConfigError
 
 #: A controller model so wrong (J x 0.2, eq. 9 on the measured current) that no slower Q filter and
 #: no lower Kp keep the loop stable at the configured compensation gain.
-HOPELESS = {"nominal.J_factor": 0.2, "compensation.u_hat_source": "measured", "reference.duration": 1.0}
+#: Paper's eq. 10 (no lead, omega_c = 3 omega_N) from tau_q = 0.5 ms.
+HOPELESS = {
+    "nominal.J_factor": 0.2,
+    "compensation.u_hat_source": "measured",
+    "reference.duration": 1.0,
+    "compensation.tau_q": 5.0e-4,
+    "compensation.lead_factor": 0.0,
+    "control.wc_ratio": 3.0,
+}
 
 
 def test_clamp_lowers_the_compensation_gain_as_a_last_resort_and_says_so() -> None:

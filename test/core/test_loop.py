@@ -41,7 +41,16 @@ def _grows(values: dict[str, object], duration_s: float = 1.0) -> bool:
     [
         ({"control.rate_hz": 500.0, "compensation.tau_q": 5.0e-4, "friction.enabled": False}, False),
         ({"control.rate_hz": 500.0, "compensation.tau_q": 2.0e-3, "friction.enabled": False}, True),
-        ({"control.rate_hz": 1000.0, "compensation.tau_q": 2.5e-4, "friction.enabled": False}, True),
+        (
+            {
+                "control.rate_hz": 1000.0,
+                "compensation.tau_q": 2.5e-4,
+                "compensation.lead_factor": 0.0,
+                "control.wc_ratio": 3.0,
+                "friction.enabled": False,
+            },
+            True,
+        ),
         (
             {
                 "control.rate_hz": 1000.0,
@@ -99,8 +108,8 @@ def test_guard_refuses_a_failing_loop_with_the_reason() -> None:
 
 
 def test_presliding_regime_flags_the_fast_observer_that_rings_at_sqrt_sigma0_over_j() -> None:
-    """At 1 kHz tau_q = 0.35 ms the free loop is stable but the bristle spring makes it unstable (chatter)."""
-    cfg = Config()
+    """Paper's eq. 10 at 1 kHz, tau_q = 0.35 ms: the free loop is stable, the bristle spring makes it unstable."""
+    cfg = Config.from_values({"compensation.lead_factor": 0.0, "control.wc_ratio": 3.0})
     chk = check_loop(cfg, 11.0, 3.5e-4)
     free, pre = chk.case("nominal"), chk.case("nominal", "presliding")
     assert free is not None and pre is not None
@@ -121,3 +130,18 @@ def test_lead_restarts_without_a_kick_after_a_resume() -> None:
     assert first[0] == first[1]
     second = [c.step(0.0, 0.0, 0.02, 0.1, applied=0.5).u_comp for c in (led, ref)]
     assert second[0] != second[1]
+
+
+@pytest.mark.parametrize(("tau_q", "stable"), [(1.0e-3, False), (2.2e-3, True)])
+def test_presliding_regime_decides_where_the_led_observer_chatters(tau_q: float, stable: bool) -> None:
+    """Default lead at 1 kHz: tau_q = 1 ms is unstable in presliding and chatters by volts; 2.2 ms is clean."""
+    values = {"compensation.tau_q": tau_q, "control.stability_policy": "clamp", "control.Kp_schedule": "fixed"}
+    values.update({"control.Kp": 18.0, "control.min_gain_margin_db": 0.0, "control.min_phase_margin_deg": 0.0})
+    values.update({"control.plant_error": 0.0, "control.family_min_gain_margin_db": 0.0, "reference.amplitude": 1e-4})
+    cfg = Config.from_values(values)
+    pre = check_loop(cfg, 18.0, tau_q).case("nominal", "presliding")
+    assert pre is not None and pre.stable == stable
+    from dc_servo_friction.analysis.metrics import compute
+
+    m = compute(simulate(cfg).signals, cfg.analysis.stuck_velocity)
+    assert m.chattering != stable

@@ -168,7 +168,9 @@ def closed_loop_step(kp: float, config: Config, n: int, amplitude: float = 1.0e-
     return np.array([loop.step(amplitude).state.theta for _ in range(n)])
 
 
-UNLIMITED = Config.from_values({"drive.voltage_limit": 1.0e9, "drive.current_limit": 1.0e9})
+# wc_ratio 3: a loop whose slowest pole decays over the whole window, so the envelope's rate is measurable
+# before rounding (a faster omega_c, such as the default, reaches the rounding floor within it).
+UNLIMITED = Config.from_values({"drive.voltage_limit": 1.0e9, "drive.current_limit": 1.0e9, "control.wc_ratio": 3.0})
 
 
 @pytest.mark.parametrize("factor", [0.3, 0.6, 0.9, 1.1, 1.5])

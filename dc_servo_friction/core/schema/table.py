@@ -67,7 +67,14 @@ SCHEMA: tuple[ParamSpec, ...] = (
     # --- control (eqs. 6, 7, 11)
     ParamSpec("control.rate_hz", 1000.0, "Hz", "control and sampling rate", low=1.0, high=100000.0, read_only=True),
     ParamSpec("control.T_F", 1.0e-3, "s", "time constant T_F of the filter H_R (eq. 6)", low=0.0, low_open=True),
-    ParamSpec("control.wc_ratio", 3.0, "", "omega_c / omega_N of the causal inverse (eq. 7)", low=1.0, high=100.0),
+    ParamSpec(
+        "control.wc_ratio",
+        12.0,
+        "",
+        "omega_c / omega_N of the causal inverse (eq. 7); a faster omega_c lets the margins allow a larger Kp",
+        low=1.0,
+        high=100.0,
+    ),
     ParamSpec(
         "control.Kp_schedule",
         "paper",
@@ -124,7 +131,7 @@ SCHEMA: tuple[ParamSpec, ...] = (
     ),
     ParamSpec(
         "compensation.tau_q",
-        5.0e-4,
+        2.2e-3,
         "s",
         "inverse_model: time constant of the Q filter 1/(tau_q s + 1)^2 on measured signals",
         low=0.0,
@@ -132,7 +139,7 @@ SCHEMA: tuple[ParamSpec, ...] = (
     ),
     ParamSpec(
         "compensation.lead_factor",
-        0.0,
+        1.0,
         "",
         "inverse_model: lead a = lead_factor * 2 tau_q on the estimate, u_comp = (1 + a (1 - z^-1) / dt) "
         "(Q[u_hat_A] - Q[u_A0]); 1 cancels the Q filter's first-order lag 2 tau_q, 0 is the paper's eq. 10",
