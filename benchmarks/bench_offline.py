@@ -17,9 +17,12 @@ import statistics
 import sys
 import time
 
+import bench_tables
 import numpy as np
+from bench_map import CHATTER_NOTE
+from bench_map import SECTIONS as MAP_SECTIONS
+from bench_tables import CHATTER_MARK, fmt_ratio, write_report
 from bench_tables import SECTIONS as SWEEP_SECTIONS
-from bench_tables import fmt_ratio, write_report
 
 from dc_servo_friction.analysis.metrics import compute
 from dc_servo_friction.core.drive import DcDrive
@@ -47,9 +50,9 @@ def compensation_table(base: Config) -> tuple[str, list[dict[str, object]]]:
     rows: list[dict[str, object]] = []
     cases = [("paper", base.reference.amplitude)] + [("scales", a) for a in SCALES]
     lines = [
-        "| reference | A [rad] | Kp [V/rad] | mode | RMS e [rad] | max e [rad] | RMS / A | vs none | "
-        "excess over no-load model removed |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| reference | A [rad] | Kp [V/rad] | tau_q [ms] | mode | RMS e [rad] | max e [rad] | RMS / A | vs none | "
+        "du [V] | excess over no-load model removed |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for label, amp in cases:
         none_rms = math.nan
@@ -74,17 +77,26 @@ def compensation_table(base: Config) -> tuple[str, list[dict[str, object]]]:
                     "model_rms_error_rad": floor,
                     "ratio_vs_none": ratio,
                     "excess_removed": removed,
+                    "tau_q_s": res.gain.tau_q,
+                    "voltage_chatter_v": m.voltage_chatter_v,
+                    "chattering": m.chattering,
+                    "model_max_error_rad": m.model_max_error_rad,
+                    "loop_ok": res.gain.loop.ok if res.gain.loop is not None else None,
                 }
             )
+            tau = f"{res.gain.tau_q * 1e3:.3g}" if math.isfinite(res.gain.tau_q) else "-"
             lines.append(
-                f"| {label} | {amp:g} | {res.gain.kp:.3g}{'*' if res.gain.clamped else ''} | {mode} | "
-                f"{m.rms_error_rad:.3e} | {m.max_error_rad:.3e} | {m.rms_error_rad / amp:.3f} | {fmt_ratio(ratio)} | "
+                f"| {label} | {amp:g} | {res.gain.kp:.3g}{'*' if res.gain.clamped else ''} | {tau} | {mode} | "
+                f"{m.rms_error_rad:.3e} | {m.max_error_rad:.3e} | {m.rms_error_rad / amp:.3f} | "
+                f"{fmt_ratio(ratio)}{CHATTER_MARK if m.chattering else ''} | {m.voltage_chatter_v:.3f} | "
                 f"{removed:.0%} |"
             )
     lines.append("")
     lines.append(
-        "`*` gain clamped to the margin limit (GM >= 6 dB, PM >= 30 deg). 'excess removed' = "
-        "(RMS_none - RMS_mode) / (RMS_none - RMS_no-load-model): 100 % means the drive tracks like the no-load model."
+        "`*` gain clamped to the margin limit (GM >= 6 dB, PM >= 30 deg) or by the whole-loop guard. tau_q: the Q "
+        "filter the run used (after the guard). 'excess removed' = "
+        "(RMS_none - RMS_mode) / (RMS_none - RMS_no-load-model): 100 % means the drive tracks like the no-load model. "
+        "du: RMS of the sample-to-sample voltage step; " + CHATTER_NOTE
     )
     return "\n".join(lines), rows
 
@@ -138,7 +150,9 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--json", help="write all numbers as JSON")
     parser.add_argument("--markdown", help="write the Markdown sections to this file (default: stdout)")
+    parser.add_argument("--workers", type=int, default=0, help="worker processes of the sweeps (default: every core)")
     args = parser.parse_args(argv)
+    bench_tables.WORKERS = args.workers
     base = Config()
     sections = []
     data: dict[str, object] = {"python": sys.version.split()[0], "machine": platform.machine()}
@@ -146,13 +160,13 @@ def main(argv: list[str] | None = None) -> int:
         ("1. Compensation per mode and scale (offline engine)", compensation_table),
         ("1b. The model_following reading vs its Q filter", model_following_table),
     )
-    for title, fn in (*own, *SWEEP_SECTIONS):
+    for title, fn in (*own, *SWEEP_SECTIONS, *MAP_SECTIONS):
         t0 = time.perf_counter()
         print(f"[bench_offline] {title} ...", file=sys.stderr, flush=True)
         text, rows = fn(base)
         data[title] = rows
         # The sweep sections print their own commands (`dc-servo sweep ...`) above their tables.
-        made = "`python benchmarks/bench_offline.py`" if (title, fn) in own else "From these sweeps"
+        made = "`python benchmarks/bench_offline.py`" if (title, fn) in (*own, *MAP_SECTIONS) else "From these sweeps"
         sections.append(f"### {title}\n\n{made} ({time.perf_counter() - t0:.0f} s)\n\n{text}\n")
     print("[bench_offline] engine speed ...", file=sys.stderr, flush=True)
     text, speed = speed_section(base)

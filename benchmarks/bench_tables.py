@@ -16,11 +16,12 @@ import shlex
 import subprocess
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from dc_servo_friction.analysis.metrics import CHATTER_LIMIT_V, is_chattering
 from dc_servo_friction.core.params import Config
 from dc_servo_friction.core.schedule import max_gain
 from dc_servo_friction.sweep.plant import PLANT_FRICTION
@@ -40,6 +41,12 @@ ROBUST_COLUMNS: tuple[tuple[str, str], ...] = (
     ("lugre_feedforward", "command"),
     ("model_following", "command"),
 )
+#: The default's column: its chatter and its margins against the true plant get their own columns.
+DEFAULT_COLUMN = ("inverse_model", "command")
+#: Marks a chattering cell (RMS voltage step above the chatter limit).
+CHATTER_MARK = "!"
+#: Worker processes of the sweeps (0: the sweep's default, every core).
+WORKERS = 0
 #: The controller parameters whose nominal value is off by a factor, and the factors.
 NOMINAL_KEYS: tuple[str, ...] = ("R_A", "L_A", "K_phi", "J")
 NOMINAL_FACTORS: tuple[float, ...] = (0.8, 1.2)
@@ -61,7 +68,7 @@ def sweep(name: str, options: Sequence[str]) -> tuple[str, pd.DataFrame]:
     out = OUT / f"{name}.csv"
     for old in (ROOT / out, ROOT / out.with_suffix(".summary.json")):
         old.unlink(missing_ok=True)
-    args = ["sweep", *options, "--out", str(out)]
+    args = ["sweep", *options, *(["--workers", str(WORKERS)] if WORKERS else []), "--out", str(out)]
     command = "dc-servo " + shlex.join(args)
     print(f"[bench_tables] $ {command}", file=sys.stderr, flush=True)
     proc = subprocess.run(
@@ -95,10 +102,12 @@ def _robust_row(label: str, frame: pd.DataFrame, where: dict[str, float]) -> tup
     source = case["compensation.u_hat_source"]
     none = float(case[(case["mode"] == "none") & (source == "command")][METRIC].iloc[0])
     cells, rows = [label, f"{none:.2e}"], []
+    default = None
     for mode, src in ROBUST_COLUMNS:
         run = case[(case["mode"] == mode) & (source == src)].iloc[0]
         ratio = ratios.get((int(run["point"]), mode, src), math.nan)
-        cells.append(fmt_ratio(ratio))
+        chatter = float(run["voltage_chatter_v"])
+        cells.append(fmt_ratio(ratio) + (CHATTER_MARK if is_chattering(chatter) else ""))
         extra = {"u_hat_source": src} if mode == "inverse_model" else {}
         rows.append(
             {
@@ -108,8 +117,21 @@ def _robust_row(label: str, frame: pd.DataFrame, where: dict[str, float]) -> tup
                 "rms_error_rad": float(run[METRIC]),
                 "none_rms_rad": none,
                 "ratio": ratio,
+                "voltage_chatter_v": chatter,
+                "chattering": is_chattering(chatter),
+                "true_plant_gain_margin_db": float(run["true_plant_gain_margin_db"]),
+                "true_plant_phase_margin_deg": float(run["true_plant_phase_margin_deg"]),
+                "loop_ok": bool(run["loop_ok"]),
             }
         )
+        if (mode, src) == DEFAULT_COLUMN:
+            default = rows[-1]
+    if default is not None:
+        cells += [
+            f"{default['voltage_chatter_v']:.3f}",
+            f"{default['true_plant_gain_margin_db']:.1f} dB / {default['true_plant_phase_margin_deg']:.1f} deg"
+            + ("" if default["loop_ok"] else " (**not robust**)"),
+        ]
     return "| " + " | ".join(cells) + " |", rows
 
 
@@ -117,18 +139,18 @@ def robustness_section(base: Config) -> tuple[str, list[dict[str, object]]]:
     """Section 2: improvement vs none with a wrong controller model or a different plant friction."""
     modes = "none," + ",".join(dict.fromkeys(m for m, _ in ROBUST_COLUMNS))
     common = ["--grid", "compensation.u_hat_source=measured,command", "--compare", modes]
-    grids = []
-    for name in NOMINAL_KEYS:
-        grids += ["--grid", _values(f"nominal.{name}_factor", (NOMINAL_FACTORS[0], 1.0, NOMINAL_FACTORS[1]))]
+    # One sweep per parameter (the others at 1): the table reads one factor at a time.
     commands = []
-    cmd, ctrl = sweep("robust-controller", [*grids, *common])
-    commands.append(cmd)
-    ones = {f"nominal.{n}_factor": 1.0 for n in NOMINAL_KEYS}
     lines, rows = [], []
-    cases: list[tuple[str, pd.DataFrame, dict[str, float]]] = [("nominal", ctrl, ones)]
+    cases: list[tuple[str, pd.DataFrame, dict[str, float]]] = []
     for name in NOMINAL_KEYS:
+        key = f"nominal.{name}_factor"
+        cmd, ctrl = sweep(f"robust-controller-{name}", ["--grid", _values(key, (*NOMINAL_FACTORS, 1.0)), *common])
+        commands.append(cmd)
+        if not cases:
+            cases.append(("nominal", ctrl, {key: 1.0}))
         for fac in NOMINAL_FACTORS:
-            cases.append((f"controller {name} x{fac}", ctrl, {**ones, f"nominal.{name}_factor": fac}))
+            cases.append((f"controller {name} x{fac}", ctrl, {key: fac}))
     f0 = base.friction
     plant_cases = (
         ("plant Fc, Fs x2", "plant-Fc-Fs", {"Fc": 2 * f0.Fc, "Fs": 2 * f0.Fs}),
@@ -147,12 +169,17 @@ def robustness_section(base: Config) -> tuple[str, list[dict[str, object]]]:
     head = ["case", "none RMS [rad]"] + [
         f"{m} (u_hat_source={s})" if m == "inverse_model" else m for m, s in ROBUST_COLUMNS
     ]
+    head += ["default du [V]", "default vs the true plant: GM / PM"]
     table = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head), *lines]
     note = (
         "Cells: RMS(none) / RMS(mode) on `paper` (the sweeps' `ratio_vs_none`). 'controller X' = the controller's and "
         "no-load model's value of X is off by the factor (`nominal.X_factor`; the other factors 1), the plant is "
         "unchanged. 'plant ...' = the real friction differs from the defaults (`plant.friction.*`); lugre_feedforward "
-        "and the reference keep believing the default friction, the non-model-based modes need no friction model."
+        "and the reference keep believing the default friction, the non-model-based modes need no friction model. "
+        f"`{CHATTER_MARK}`: chattering, RMS voltage step du > {CHATTER_LIMIT_V:g} V. The last two columns are the "
+        "default's (inverse_model, u_hat_source=command): its RMS voltage step, and the whole-loop gain and phase "
+        "margins of the loop it ran against the true plant (the drive; the controller's model is the one that is off); "
+        "**not robust**: the guard found no filter and gain passing the whole +-20 % family check."
     )
     return _commands(commands) + "\n".join(table) + "\n\n" + note, rows
 
@@ -165,7 +192,9 @@ def gain_section(base: Config) -> tuple[str, list[dict[str, object]]]:
     unstable = max_gain(base.nominal_drive, replace(control, min_gain_margin_db=0.0, min_phase_margin_deg=0.0))
     # Margins of 0 let the runs use the requested gain up to the stability limit (clamp only guards the
     # schedule), so the table shows what the margins prevent; beyond it the gain is clamped: not run here.
+    # No plant family and no family margin: the whole-loop guard keeps the gain where the nominal loop is stable.
     options = ["--set", "control.min_gain_margin_db=0", "--set", "control.min_phase_margin_deg=0"]
+    options += ["--set", "control.plant_error=0", "--set", "control.family_min_gain_margin_db=0"]
     options += ["--grid", _values("control.Kp_xd", KP_XD), "--compare", "none,inverse_model"]
     cmd, frame = sweep("gain", options)
     lines = [
@@ -216,20 +245,28 @@ def write_report(md: str, data: dict[str, Any], markdown: str | None, json_path:
         Path(json_path).write_text(json.dumps(data, indent=2, default=float) + "\n", encoding="utf-8")
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__)
+Section = tuple[str, Callable[[Config], tuple[str, list[dict[str, object]]]]]
+
+
+def run_sections(sections: Sequence[Section], made: str, doc: str | None, argv: list[str] | None) -> int:
+    """Command line of a section script: run ``sections`` on the defaults, write their Markdown and JSON."""
+    parser = argparse.ArgumentParser(description=doc)
     parser.add_argument("--json", help="write the tables' numbers as JSON")
     parser.add_argument("--markdown", help="write the Markdown sections to this file (default: stdout)")
     args = parser.parse_args(argv)
     data: dict[str, Any] = {}
     parts = []
-    for title, fn in SECTIONS:
+    for title, fn in sections:
         t0 = time.perf_counter()
         text, rows = fn(Config())
         data[title] = rows
-        parts.append(f"### {title}\n\nFrom these sweeps ({time.perf_counter() - t0:.0f} s)\n\n{text}\n")
+        parts.append(f"### {title}\n\n{made} ({time.perf_counter() - t0:.0f} s)\n\n{text}\n")
     write_report("\n".join(parts), data, args.markdown, args.json)
     return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run_sections(SECTIONS, "From these sweeps", __doc__, argv)
 
 
 if __name__ == "__main__":

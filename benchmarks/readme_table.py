@@ -27,9 +27,16 @@ README = ROOT / "README.md"
 #: The title bench_offline.py gives each of its JSON sections.
 COMPENSATION = "1. Compensation per mode and scale (offline engine)"
 ROBUSTNESS = "2. Robustness: wrong controller model, different plant friction (paper reference)"
+RATES = "8. The default at every rate (paper reference)"
+MARGINS = "9. Whole-loop margins of the default per rate (nominal, presliding, +-20 % family)"
+MAP = "10. Operating map: rate x lead x tau_q x amplitude (inverse_model, guarded)"
+SUBSTEPS = "11. Plant sub-steps: convergence of the paper result"
+#: A result whose RMS voltage step exceeds this is chattering [V] (analysis.metrics.CHATTER_LIMIT_V).
+CHATTER_V = 0.1
+DESIGN = ROOT / "docs" / "design.md"
 #: Words for the modes in the results table.
 MODE_LABELS = {
-    "none": "`none` (the paper's \"without compensation\")",
+    "none": '`none` (the paper\'s "without compensation")',
     "inverse_model": "`inverse_model`, û_A from the command (**default**)",
     "model_following": "`model_following`",
     "integral": "`integral` (PI baseline)",
@@ -73,21 +80,109 @@ def results_table() -> str | None:
     if not off:
         return None
     paper = [r for r in off[COMPENSATION] if r["reference"] == "paper"]
-    literal = next(
-        r for r in off[ROBUSTNESS] if r["case"] == "nominal" and r.get("u_hat_source") == "measured"
-    )
+    literal = next(r for r in off[ROBUSTNESS] if r["case"] == "nominal" and r.get("u_hat_source") == "measured")
     lines = [
-        f"| paper reference (A = {paper[0]['amplitude_rad']:g} rad, Kp = {paper[0]['kp']:.3g} V/rad) "
-        "| RMS error [rad] | vs none |",
-        "| --- | --- | --- |",
+        f"| paper reference (A = {paper[0]['amplitude_rad']:g} rad) | Kp [V/rad] | RMS error [rad] | vs none "
+        "| voltage chatter du [V] |",
+        "| --- | --- | --- | --- | --- |",
     ]
     for r in paper:
-        lines.append(f"| {MODE_LABELS[r['mode']]} | {r['rms_error_rad']:.2e} | {r['ratio_vs_none']:.1f}× |")
+        lines.append(
+            f"| {MODE_LABELS[r['mode']]} | {r['kp']:.3g} | {r['rms_error_rad']:.2e} | {_gain(r['ratio_vs_none'], r)} "
+            f"| {r['voltage_chatter_v']:.3f} |"
+        )
         if r["mode"] == "inverse_model":
             lines.append(
-                f"| `inverse_model`, û_A from the measured current (the paper's literal eq. 9) | "
-                f"{literal['rms_error_rad']:.2e} | {literal['ratio']:.1f}× |"
+                f"| `inverse_model`, û_A from the measured current (the paper's literal eq. 9) | | "
+                f"{literal['rms_error_rad']:.2e} | {_gain(literal['ratio'], literal)} | "
+                f"{literal['voltage_chatter_v']:.3f} |"
             )
+    return "\n".join(lines)
+
+
+def _gain(ratio: float, row: dict[str, Any]) -> str:
+    """A gain vs none, marked **chattering** when the run's RMS voltage step exceeds CHATTER_V."""
+    return f"{ratio:.1f}×" + (" (**chattering**)" if row["voltage_chatter_v"] > CHATTER_V else "")
+
+
+def targets_table() -> str | None:
+    """The default against its targets: every scale at 1 kHz, the paper reference at every rate."""
+    off = _load("bench-offline.json")
+    if not off or RATES not in off:
+        return None
+    lines = ["| case | default: vs none, du [V] | target | |", "| --- | --- | --- | --- |"]
+    floors = {1.0e-4: 1.0, 1.0e-3: 5.0, 1.0e-2: 20.0}
+    for r in off[COMPENSATION]:
+        if r["reference"] != "scales" or r["mode"] != "inverse_model":
+            continue
+        floor = floors.get(r["amplitude_rad"])
+        clean = r["voltage_chatter_v"] <= CHATTER_V
+        target = f"≥ {floor:g}×, du ≤ {CHATTER_V:g} V" if floor else f"du ≤ {CHATTER_V:g} V"
+        ok = clean and (floor is None or r["ratio_vs_none"] >= floor)
+        lines.append(
+            f"| 1 kHz, A = {r['amplitude_rad']:g} rad | {r['ratio_vs_none']:.2f}×, {r['voltage_chatter_v']:.3f} "
+            f"| {target} | {_verdict(ok)} |"
+        )
+    for r in off[RATES]:
+        clean = r["voltage_chatter_v"] <= CHATTER_V
+        if not r["friction"]:
+            ok = r["rms_error_rad"] <= 2.0 * r["none_rms_rad"] and clean
+            target = "stable: RMS ≤ 2× none's"
+        elif r["rate_hz"] == 2000.0:
+            ok, target = clean and r["ratio_vs_none"] >= 30.0, f"≥ 30×, du ≤ {CHATTER_V:g} V"
+        else:
+            ok, target = clean, f"du ≤ {CHATTER_V:g} V"
+        label = f"{r['rate_hz']:g} Hz, paper reference, friction {'on' if r['friction'] else 'off'}"
+        lines.append(
+            f"| {label} | {r['ratio_vs_none']:.2f}×, {r['voltage_chatter_v']:.3f} | {target} | {_verdict(ok)} |"
+        )
+    return "\n".join(lines)
+
+
+def _span(values: list[float]) -> str:
+    return f"{min(values):.1f}–{max(values):.1f}×"
+
+
+def claims_table() -> str | None:
+    """The figures docs/design.md argues with, from out/bench-offline.json."""
+    off = _load("bench-offline.json")
+    if not off:
+        return None
+    rob = off[ROBUSTNESS]
+
+    def cases(mode: str, prefix: str, src: str | None = "command") -> list[float]:
+        return [
+            r["ratio"]
+            for r in rob
+            if r["mode"] == mode and r["case"].startswith(prefix) and (src is None or r.get("u_hat_source") == src)
+        ]
+
+    literal = {r["case"]: r["ratio"] for r in rob if r["mode"] == "inverse_model" and r["u_hat_source"] == "measured"}
+    lines = ["| claim | measured |", "| --- | --- |"]
+    spans = (
+        ("default over every ±20 % error of R_A, L_A, Kφ, J (controller model)", cases("inverse_model", "controller")),
+        ("default when the plant's friction changes (Fc, Fs ×2; σ0 ×10; vs ÷2)", cases("inverse_model", "plant")),
+        ("`lugre_feedforward` when the plant's friction changes", cases("lugre_feedforward", "plant", None)),
+    )
+    lines += [f"| {label} | {_span(values)} |" for label, values in spans]
+    lines.append(
+        f"| literal eq. 9 (û_A measured): nominal, R_A ×0.8, R_A ×1.2 | {literal['nominal']:.1f}×, "
+        f"{literal['controller R_A x0.8']:.1f}×, {literal['controller R_A x1.2']:.1f}× |"
+    )
+    for r in off[COMPENSATION]:
+        if r["reference"] == "scales" and r["mode"] == "inverse_model":
+            a = r["amplitude_rad"]
+            lines.append(
+                f"| default at A = {a:g} rad: vs none; deviation from the no-load model, RMS / A and max / A | "
+                f"{r['ratio_vs_none']:.2f}×; {r['model_rms_error_rad'] / a:.1%}, {r['model_max_error_rad'] / a:.1%} |"
+            )
+    sub = off.get(SUBSTEPS)
+    if sub:
+        default = next(r for r in sub if r["substeps"] == 10)
+        lines.append(
+            f"| default's 10 plant sub-steps against {sub[-1]['substeps']}: RMS error, gain vs none | "
+            f"{default['relative_error']:+.2%}, {default['ratio_error']:+.2%} |"
+        )
     return "\n".join(lines)
 
 
@@ -152,7 +247,14 @@ def performance_table() -> str | None:
     return "\n".join(lines) if len(lines) > 2 else None
 
 
-TABLES: dict[str, Callable[[], str | None]] = {"results": results_table, "performance": performance_table}
+TABLES: dict[str, Callable[[], str | None]] = {
+    "results": results_table,
+    "targets": targets_table,
+    "performance": performance_table,
+    "claims": claims_table,
+}
+#: The file each table stands in (README.md unless listed).
+FILES: dict[str, Path] = {"claims": DESIGN}
 
 
 def _row_key(row: str) -> str:
@@ -172,21 +274,23 @@ def _merged(old: str, new: str) -> str:
 
 
 def update(readme: Path, names: list[str]) -> list[str]:
-    """Rewrite the marked tables ``names`` of ``readme`` from the JSON files that exist; return the names rewritten.
+    """Rewrite the marked tables ``names`` from the JSON files that exist; return the names rewritten.
 
-    A row whose JSON file is absent keeps its figures from the last run that had it.
+    Each table stands in ``readme`` or in its file of :data:`FILES`. A row whose JSON file is absent
+    keeps its figures from the last run that had it.
     """
-    text = readme.read_text(encoding="utf-8")
     done = []
     for name in names:
+        path = FILES.get(name, readme)
+        text = path.read_text(encoding="utf-8")
         table = TABLES[name]()
         pattern = re.compile(rf"(<!-- readme_table.py {name} -->\n)(.*?)(\n<!-- /readme_table.py -->)", re.S)
         found = pattern.search(text)
         if table is None or found is None:
             continue
         text = text[: found.end(1)] + _merged(found.group(2), table) + text[found.start(3) :]
+        path.write_text(text, encoding="utf-8")
         done.append(name)
-    readme.write_text(text, encoding="utf-8")
     return done
 
 

@@ -247,6 +247,29 @@ def _table(results: list[dict[str, Any]]) -> str:
     return str(table(results))
 
 
+#: The first heading of the ROS sections in BENCHMARKS.md.
+ROS_HEADING = "## 4. The ROS system"
+#: The heading of bench_sweep.py's section.
+SWEEP_HEADING = "### 6. Compiled engine and sweep throughput"
+
+
+def _kept_section(path: Path, heading: str, until: str) -> str:
+    """The text of the present ``path`` from ``heading`` to ``until``, said to come from an earlier full run."""
+    old = path.read_text(encoding="utf-8") if path.exists() else ""
+    start = old.find(heading)
+    if start < 0:
+        return ""
+    end = old.find(until, start)
+    kept = old[start : end if end >= 0 else len(old)].rstrip()
+    first, _, rest = kept.partition("\n")
+    return f"{first}\n\n_Kept from an earlier full `make bench` (this one ran `--offline-only`)._\n{rest}\n"
+
+
+def _kept_ros_sections(path: Path) -> str:
+    """The ROS sections (4-7) of the present BENCHMARKS.md."""
+    return _kept_section(path, ROS_HEADING, "\n_Total time of `make bench`")
+
+
 def main(argv: list[str] | None = None) -> int:
     """Write BENCHMARKS.md."""
     parser = argparse.ArgumentParser(description=__doc__)
@@ -254,6 +277,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--repeats", type=int, default=3, help="real-time runs per setting (default 3, median)")
     parser.add_argument("--rt-priority", type=int, default=20, help="SCHED_FIFO priority of the first setting")
     parser.add_argument("--skip-ros", action="store_true", help="offline sections only")
+    parser.add_argument(
+        "--offline-only",
+        action="store_true",
+        help="rewrite the offline sections and keep the ROS sections of the present BENCHMARKS.md",
+    )
     parser.add_argument("--stop-rounds", type=int, default=10, help="rounds of the shutdown benchmark (default 10)")
     args = parser.parse_args(argv)
     python = sys.executable
@@ -275,25 +303,31 @@ def main(argv: list[str] | None = None) -> int:
             rel(md),
             "--json",
             rel(ROOT / "out" / "bench-offline.json"),
+            *(["--workers", "1"] if args.offline_only else []),
         ],
-        1800,
+        3600,
     )
     parts.append("## Offline engine\n\n" + md.read_text(encoding="utf-8"))
     sweep_md = ROOT / "out" / "bench-sweep.md"
-    run(
-        [
-            python,
-            "benchmarks/bench_sweep.py",
-            "--markdown",
-            str(sweep_md),
-            "--json",
-            str(ROOT / "out" / "bench-sweep.json"),
-        ],
-        1800,
-    )
+    if args.offline_only:  # its throughput runs two workers: keep the earlier section
+        sweep_md.write_text(_kept_section(ROOT / "BENCHMARKS.md", SWEEP_HEADING, "\n### Figures"), encoding="utf-8")
+    else:
+        run(
+            [
+                python,
+                "benchmarks/bench_sweep.py",
+                "--markdown",
+                str(sweep_md),
+                "--json",
+                str(ROOT / "out" / "bench-sweep.json"),
+            ],
+            1800,
+        )
     parts.append(sweep_md.read_text(encoding="utf-8"))
     parts.append(figures(python))
-    if not args.skip_ros:
+    if args.offline_only:
+        parts.append(_kept_ros_sections(ROOT / "BENCHMARKS.md"))
+    elif not args.skip_ros:
         parts.append(ros_section(python, args.ros_duration, args.repeats, args.rt_priority))
         parts.append(stop_section(python, args.stop_rounds, args.rt_priority))
         parts.append(flood_section(python))
