@@ -80,7 +80,8 @@ def compensation_table(base: Config) -> tuple[str, list[dict[str, object]]]:
                     "tau_q_s": res.gain.tau_q,
                     "voltage_chatter_v": m.voltage_chatter_v,
                     "chattering": m.chattering,
-                    "model_max_error_rad": m.model_max_error_rad,
+                    "model_deviation_rms_rad": m.model_rms_error_rad,
+                    "model_deviation_max_rad": m.model_max_error_rad,
                     "loop_ok": res.gain.loop.ok if res.gain.loop is not None else None,
                 }
             )
@@ -105,17 +106,26 @@ def model_following_table(base: Config) -> tuple[str, list[dict[str, object]]]:
     """Table 1b: the model_following reading vs its Q time constant (its integral action 1/(2 tau))."""
     none = rms_error(simulate(with_overrides(base, compensation={"mode": "none"})))
     lines = [
-        "| tau_q_model_following [s] | integral action 1/(2 tau) [1/s] | RMS e [rad] | vs none |",
-        "|---|---|---|---|",
+        "| tau_q_model_following [s] | integral action 1/(2 tau) [1/s] | tau_q run [s] | RMS e [rad] | vs none |",
+        "|---|---|---|---|---|",
     ]
     rows: list[dict[str, object]] = []
     for tau in (0.5e-3, 1e-3, 2e-3, 5e-3, 10e-3, 20e-3, 50e-3, 100e-3):
         res = simulate(with_overrides(base, compensation={"mode": "model_following", "tau_q_model_following": tau}))
         e = rms_error(res)
         diverged = not math.isfinite(e) or e > 10 * none
-        rows.append({"tau_s": tau, "rms_error_rad": e, "diverged": diverged})
+        robust = res.gain.loop.ok if res.gain.loop is not None else None
+        rows.append(
+            {"tau_s": tau, "tau_q_used_s": res.gain.tau_q, "robust": robust, "rms_error_rad": e, "diverged": diverged}
+        )
         label = "diverged" if diverged else fmt_ratio(none / e)
-        lines.append(f"| {tau:g} | {1 / (2 * tau):.0f} | {e:.3e} | {label} |")
+        flag = "" if robust else " (**not robust**)"
+        lines.append(f"| {tau:g} | {1 / (2 * tau):.0f} | {res.gain.tau_q:.3g}{flag} | {e:.3e} | {label} |")
+    lines += [
+        "",
+        "tau_q run: the Q filter after the whole-loop guard; **not robust**: no filter and gain passed the whole "
+        "+-20 % family check, the run is stable on the nominal and true plant only.",
+    ]
     return "\n".join(lines), rows
 
 

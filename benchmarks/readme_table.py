@@ -173,8 +173,9 @@ def claims_table() -> str | None:
         if r["reference"] == "scales" and r["mode"] == "inverse_model":
             a = r["amplitude_rad"]
             lines.append(
-                f"| default at A = {a:g} rad: vs none; deviation from the no-load model, RMS / A and max / A | "
-                f"{r['ratio_vs_none']:.2f}×; {r['model_rms_error_rad'] / a:.1%}, {r['model_max_error_rad'] / a:.1%} |"
+                f"| default at A = {a:g} rad: vs none; deviation θ − θ0 from the no-load model, RMS / A and max / A | "
+                f"{r['ratio_vs_none']:.2f}×; {r['model_deviation_rms_rad'] / a:.1%}, "
+                f"{r['model_deviation_max_rad'] / a:.1%} |"
             )
     sub = off.get(SUBSTEPS)
     if sub:
