@@ -14,7 +14,7 @@
    when that loop is unstable on the nominal or true plant.
 
 Every change is stated in ``GainDecision.guard_note``; the decision carries the Kp, tau_q and compensation
-gain the controller then runs with (:func:`~dc_servo_friction.core.controller.guarded_controller`).
+gain the controller then runs with (:meth:`~dc_servo_friction.core.controller.PositionController.guarded`).
 """
 
 from __future__ import annotations
