@@ -105,7 +105,10 @@ def _table(rows: list[dict[str, object]]) -> str:
             f"! chattering: RMS sample-to-sample voltage change du > {CHATTER_LIMIT_V:g} V (not a clean improvement)"
         )
     if any(r["kp_clamped"] for r in rows):
-        lines.append("* Kp clamped to the margin limit of the no-load loop (control.stability_policy = clamp)")
+        lines.append(
+            "* Kp clamped to the margin limit of the no-load loop or by the whole-loop guard (its notes above; "
+            "control.stability_policy = clamp)"
+        )
     return "\n".join(lines)
 
 
