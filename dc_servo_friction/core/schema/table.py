@@ -21,6 +21,10 @@ from dc_servo_friction.core.names import (
 )
 from dc_servo_friction.core.schema.spec import ConfigError, ParamSpec, Value, check_value, nearest
 
+# The paper's reference frequency, stated rather than derived from friction.vs (so a change of the plant's
+# friction does not move the reference): vs / (10 * 2 pi * 1e-2 rad) at the paper's vs = 0.1 rad/s, i.e. a
+# peak reference velocity of vs / 10 at 1e-2 rad, where the velocity reverses in the Stribeck regime.
+_PAPER_FREQUENCY_HZ = 1.0 / (2.0 * math.pi)
 _SIGMA1_DEFAULT = math.sqrt(1.0e3 * 2.0e-4)  # sqrt(sigma0 * J) at the default plant: damping ratio 0.5
 
 
@@ -63,7 +67,14 @@ SCHEMA: tuple[ParamSpec, ...] = (
     # --- control (eqs. 6, 7, 11)
     ParamSpec("control.rate_hz", 1000.0, "Hz", "control and sampling rate", low=1.0, high=100000.0, read_only=True),
     ParamSpec("control.T_F", 1.0e-3, "s", "time constant T_F of the filter H_R (eq. 6)", low=0.0, low_open=True),
-    ParamSpec("control.wc_ratio", 3.0, "", "omega_c / omega_N of the causal inverse (eq. 7)", low=1.0, high=100.0),
+    ParamSpec(
+        "control.wc_ratio",
+        12.0,
+        "",
+        "omega_c / omega_N of the causal inverse (eq. 7); a faster omega_c lets the margins allow a larger Kp",
+        low=1.0,
+        high=100.0,
+    ),
     ParamSpec(
         "control.Kp_schedule",
         "paper",
@@ -91,6 +102,22 @@ SCHEMA: tuple[ParamSpec, ...] = (
         "control.min_phase_margin_deg", 30.0, "deg", "required phase margin of the no-load loop", low=0.0, high=90.0
     ),
     ParamSpec(
+        "control.plant_error",
+        0.2,
+        "",
+        "whole-loop check: relative error of the plant family on R_A, L_A, K_phi and J (0.2: every +-20 % corner)",
+        low=0.0,
+        high=0.9,
+    ),
+    ParamSpec(
+        "control.family_min_gain_margin_db",
+        1.0,
+        "dB",
+        "whole-loop check: gain margin the presliding regime and every plant of the family must keep (and be stable)",
+        low=0.0,
+        high=60.0,
+    ),
+    ParamSpec(
         "control.integral_wi", 10.0, "rad/s", "integral corner omega_i of the PI baseline", low=0.0, low_open=True
     ),
     # --- compensation (eqs. 9-10) and baselines
@@ -104,11 +131,20 @@ SCHEMA: tuple[ParamSpec, ...] = (
     ),
     ParamSpec(
         "compensation.tau_q",
-        5.0e-4,
+        2.2e-3,
         "s",
         "inverse_model: time constant of the Q filter 1/(tau_q s + 1)^2 on measured signals",
         low=0.0,
         low_open=True,
+    ),
+    ParamSpec(
+        "compensation.lead_factor",
+        1.0,
+        "",
+        "inverse_model: lead a = lead_factor * 2 tau_q on the estimate, u_comp = (1 + a (1 - z^-1) / dt) "
+        "(Q[u_hat_A] - Q[u_A0]); 1 cancels the Q filter's first-order lag 2 tau_q, 0 is the paper's eq. 10",
+        low=0.0,
+        high=4.0,
     ),
     ParamSpec(
         "compensation.tau_q_model_following",
@@ -144,7 +180,14 @@ SCHEMA: tuple[ParamSpec, ...] = (
         choices=REFERENCE_NAMES,
     ),
     ParamSpec("reference.amplitude", 1.0e-2, "rad", "amplitude A (paper: 1e-2 rad)", low=0.0, low_open=True),
-    ParamSpec("reference.frequency", 0.0, "Hz", "frequency; 0 = the paper's vs / (10 * 2 pi * 1e-2 rad)", low=0.0),
+    ParamSpec(
+        "reference.frequency",
+        _PAPER_FREQUENCY_HZ,
+        "Hz",
+        "frequency (paper: 1/(2 pi) Hz, peak velocity vs/10 at 1e-2 rad); 0 = derive from friction.vs as "
+        "vs / (10 * 2 pi * 1e-2 rad)",
+        low=0.0,
+    ),
     ParamSpec("reference.periods", 2.0, "", "number of periods", low=0.0, low_open=True),
     ParamSpec("reference.duration", 0.0, "s", "run length; 0 = periods / frequency", low=0.0),
     # --- analysis thresholds
