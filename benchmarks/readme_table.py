@@ -255,7 +255,7 @@ TABLES: dict[str, Callable[[], str | None]] = {
     "claims": claims_table,
 }
 #: The file each table stands in (README.md unless listed).
-FILES: dict[str, Path] = {"claims": DESIGN}
+FILES: dict[str, Path] = {"claims": DESIGN, "targets": DESIGN}
 
 
 def _row_key(row: str) -> str:
