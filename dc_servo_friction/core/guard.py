@@ -104,30 +104,37 @@ def guard(config: Config, decision: GainDecision) -> GainDecision:
     Raises:
         ConfigError: the policy is ``refuse`` and the loop fails.
     """
-    return _guard(loop_key(config), decision)
+    kp, tau, chk, note, comp_gain = _choice(loop_key(config), decision.kp)
+    clamped = decision.clamped or kp < decision.kp
+    return replace(decision, kp=kp, clamped=clamped, tau_q=tau, loop=chk, guard_note=note, comp_gain=comp_gain)
 
 
+#: What the guard chose: (Kp [V/rad], tau_q [s], its whole-loop check, the note, the compensation gain).
+_Choice = tuple[float, float, LoopCheck, str, float]
+
+
+# Keyed on the loop and the gain the schedule gives, not on the gain choice that gave it: a live set of
+# control.Kp_xd whose gain stays clamped to the same margin limit costs no search.
 @lru_cache(maxsize=1024)
-def _guard(config: Config, decision: GainDecision) -> GainDecision:
+def _choice(config: Config, kp_scheduled: float) -> _Choice:
     tau0 = observer_tau(config)
-    first = check_loop(config, decision.kp, tau0)
+    first = check_loop(config, kp_scheduled, tau0)
     if first.ok:
-        return replace(decision, tau_q=tau0, loop=first)
+        return kp_scheduled, tau0, first, "", math.nan
     mode = config.compensation.mode
     if config.control.stability_policy == "refuse":
         msg = (
-            f"{mode} at {_at(decision.kp, tau0)} fails the whole-loop check: "
+            f"{mode} at {_at(kp_scheduled, tau0)} fails the whole-loop check: "
             f"{first.reason} (control.stability_policy = refuse)"
         )
         raise ConfigError(msg)
 
-    def chosen(cand: _Candidate, note: str, comp_gain: float = math.nan) -> GainDecision:
+    def chosen(cand: _Candidate, note: str, comp_gain: float = math.nan) -> _Choice:
         kp, tau, chk = cand
-        clamped = decision.clamped or kp < decision.kp
-        return replace(decision, kp=kp, clamped=clamped, tau_q=tau, loop=chk, guard_note=note, comp_gain=comp_gain)
+        return kp, tau, chk, note, comp_gain
 
     taus = tuple(tau0 * f for f in TAU_STEPS) if math.isfinite(tau0) else (tau0,)
-    found, fallback = _search(config, decision.kp, taus)
+    found, fallback = _search(config, kp_scheduled, taus)
     if found is not None:
         return chosen(found, f"whole-loop guard: {first.reason}; clamped to {_at(found[0], found[1])}")
     if fallback is not None:
@@ -140,7 +147,7 @@ def _guard(config: Config, decision: GainDecision) -> GainDecision:
     g0 = config.compensation.gain
     for factor in GAIN_STEPS if math.isfinite(tau0) else ():
         lowered = replace(config, compensation=replace(config.compensation, gain=g0 * factor))
-        found, fallback = _search(lowered, decision.kp, (tau0,))
+        found, fallback = _search(lowered, kp_scheduled, (tau0,))
         cand = found or fallback
         if cand is not None:
             robust = "" if found is not None else "NOT ROBUST (stable on the nominal and true plant only), "
@@ -151,11 +158,11 @@ def _guard(config: Config, decision: GainDecision) -> GainDecision:
             return chosen(cand, note, comp_gain=g0 * factor)
     observer = math.isfinite(tau0)
     off = replace(config, compensation=replace(config.compensation, gain=0.0)) if observer else config
-    chk = check_loop(off, decision.kp, tau0)
+    chk = check_loop(off, kp_scheduled, tau0)
     verdict = "" if _plants_stable(chk) else "NOT STABLE, "
     how = "without compensation (gain 0)" if observer else "as scheduled"
     note = (
         f"whole-loop guard: {verdict}no Q filter, Kp or compensation gain tried passes; running {how} at "
-        f"{_at(decision.kp, tau0)}: {chk.reason or first.reason}"
+        f"{_at(kp_scheduled, tau0)}: {chk.reason or first.reason}"
     )
-    return chosen((decision.kp, tau0, chk), note, comp_gain=0.0 if observer else math.nan)
+    return chosen((kp_scheduled, tau0, chk), note, comp_gain=0.0 if observer else math.nan)

@@ -42,7 +42,7 @@ from dc_servo_friction.core.params import (
     FrictionParams,
     ReferenceParams,
 )
-from dc_servo_friction.core.schedule import frequency_grid, response_margins
+from dc_servo_friction.core.schedule import frequency_grid, response_margins, without_gain_choice
 
 #: Load-torque regimes of the linear check.
 REGIMES = ("free", "presliding")
@@ -333,9 +333,10 @@ def nominal_ok(config: Config, kp: float, tau_q: float) -> bool:
 def loop_key(config: Config) -> Config:
     """The part of config the loop depends on: the caches' key.
 
-    Reset to their defaults: the reference and the analysis, the drive's limits, external torque and
-    sub-steps, the friction's Fc, Fs and vs (the presliding regime is sigma0, sigma1 and alpha2 alone),
-    and the compensation of a mode without observer. A sweep over those reuses one check.
+    Reset to their defaults: the reference and the analysis, the gain choice (the schedule's fields but
+    ``control.stability_policy``), the drive's limits, external torque and sub-steps, the friction's Fc,
+    Fs and vs (the presliding regime is sigma0, sigma1 and alpha2 alone), and the compensation of a mode
+    without observer. A sweep over those, or a live set of ``control.Kp_xd``, reuses one check.
     """
     comp = config.compensation
     if comp.mode not in ("inverse_model", "model_following"):
@@ -349,10 +350,13 @@ def loop_key(config: Config) -> Config:
         substeps=d.substeps,
     )
     friction = replace(config.friction, Fc=f.Fc, Fs=f.Fs, vs=f.vs)
+    # The gain choice gives the Kp the check is called with; the policy decides clamp or refuse.
+    control = replace(without_gain_choice(config.control), stability_policy=config.control.stability_policy)
     return replace(
         config,
         drive=drive,
         friction=friction,
+        control=control,
         reference=ReferenceParams(),
         analysis=AnalysisParams(),
         compensation=comp,

@@ -57,3 +57,14 @@ def test_the_default_keeps_its_compensation_gain(rate_hz: float) -> None:
     assert math.isnan(d.comp_gain)
     assert "compensation gain lowered" not in d.guard_note
     assert d.loop is not None and d.loop.ok
+
+
+def test_a_gain_choice_that_gives_the_same_gain_reuses_the_guards_choice() -> None:
+    """A live set of control.Kp_xd whose gain stays clamped costs no new check or search; the policy still counts."""
+    a = gain_for(Config.from_values({"control.Kp_xd": 1.0}))
+    b = gain_for(Config.from_values({"control.Kp_xd": 0.6}))
+    assert a.clamped and b.clamped and a.requested != b.requested
+    assert (a.kp, a.tau_q, a.guard_note) == (b.kp, b.tau_q, b.guard_note)
+    assert a.loop is b.loop  # the same cached check, not a second one
+    with pytest.raises(ConfigError, match=r"control\.stability_policy = refuse"):
+        gain_for(Config.from_values({**HOPELESS, "control.stability_policy": "refuse", "control.Kp_xd": 0.6}))
