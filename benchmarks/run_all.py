@@ -177,20 +177,30 @@ def ros_section(python: str, duration: float, repeats: int, rt_priority: int) ->
     return "\n".join(lines + details)
 
 
-def stop_section(python: str, rounds: int, rt_priority: int) -> str:
-    """Section 5: shutdown under load (benchmarks/bench_stop.py), one at a time and all at once."""
+#: Shutdown benchmark per order: (rounds, seconds of running before the SIGINT). All at once is a launch's
+#: Ctrl-C, whose target is every node exiting 0 within 1 s in 300 rounds.
+STOP_ROUNDS = {"sequential": (10, 6.0), "together": (300, 1.0)}
+
+
+def stop_section(python: str, rounds: int | None, rt_priority: int) -> str:
+    """Section 5: shutdown under load (benchmarks/bench_stop.py), one at a time and all at once.
+
+    ``rounds`` replaces the rounds of :data:`STOP_ROUNDS` for both orders (None: as there).
+    """
     lines = [
         "## 5. Shutdown under load\n",
-        f"{rounds} rounds per row of the five nodes in real time at 1 kHz (SCHED_FIFO {rt_priority}) with a busy "
-        "loop on the other core, 6 s after the drive's loop started; then SIGINT one at a time as `dc-servo run` "
+        f"Rounds of the five nodes in real time at 1 kHz (SCHED_FIFO {rt_priority}) with a busy loop on the other "
+        "core, run for `--run-s` seconds after the drive's loop started; then SIGINT one at a time as `dc-servo run` "
         "does, or to all five at once as a launch's Ctrl-C does (see `dc_servo_friction/system/stop.py` for why "
         "the order matters).\n",
         "| SIGINT | command | node exits | SIGINT to exit, median / max [s] | result |",
         "|---|---|---|---|---|",
     ]
-    for order in ("sequential", "together"):
+    for order, (default_rounds, run_s) in STOP_ROUNDS.items():
         out = ROOT / "out" / f"bench-stop-{order}.json"
-        cmd = ["benchmarks/bench_stop.py", "--order", order, "--rounds", str(rounds), "--rt-priority", str(rt_priority)]
+        n = default_rounds if rounds is None else rounds
+        cmd = ["benchmarks/bench_stop.py", "--order", order, "--rounds", str(n), "--rt-priority", str(rt_priority)]
+        cmd += ["--run-s", f"{run_s:g}"]
         print(f"[bench] $ {' '.join(cmd)}", file=sys.stderr)
         proc = subprocess.run([python, *cmd, "--json", rel(out)], cwd=ROOT, capture_output=True, text=True, check=False)
         if not out.exists():
@@ -282,7 +292,9 @@ def main(argv: list[str] | None = None) -> int:
         action="store_true",
         help="rewrite the offline sections and keep the ROS sections of the present BENCHMARKS.md",
     )
-    parser.add_argument("--stop-rounds", type=int, default=10, help="rounds of the shutdown benchmark (default 10)")
+    parser.add_argument(
+        "--stop-rounds", type=int, default=None, help="shutdown rounds (default: 10 one at a time, 300 all at once)"
+    )
     args = parser.parse_args(argv)
     python = sys.executable
     started = time.perf_counter()
