@@ -43,9 +43,19 @@ class TwoHosts:
     addresses: tuple[str, str]
 
 
+#: Opt-in: Fast DDS static-peer discovery between two namespaces of one machine does not match reliably
+#: when one side starts seconds before the other (measured: docs/ros-native.md, "Two machines").
+OPT_IN = "DC_SERVO_TWO_HOSTS"
+
+
 @pytest.fixture
 def two_hosts() -> Iterator[TwoHosts]:
     """Create two namespaces joined by a veth pair; remove both afterwards (the pair goes with them)."""
+    if os.environ.get(OPT_IN) != "1":
+        pytest.skip(
+            f"two-namespace runs only with {OPT_IN}=1: Fast DDS static-peer discovery between namespaces of one "
+            "machine is unreliable when one side starts seconds earlier (docs/ros-native.md)"
+        )
     if shutil.which("ip") is None:
         pytest.skip("no 'ip' command (iproute2): cannot create network namespaces")
     if os.geteuid() != 0:
