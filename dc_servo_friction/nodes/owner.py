@@ -27,6 +27,7 @@ from rclpy.parameter_client import AsyncParameterClient
 from rclpy.qos import qos_profile_parameter_events
 
 from dc_servo_friction.core.schema import SPECS, Value
+from dc_servo_friction.nodes.messages import time_ns
 
 #: How often a node asks whether the owner's parameter services are up [ns].
 POLL_NS = 200_000_000
@@ -118,8 +119,7 @@ class OwnerFollow:
             if p.name in self.keys
         }
         if values:
-            stamp = event.stamp.sec * 1_000_000_000 + event.stamp.nanosec
-            self.adopt(values, "a change", stamp)
+            self.adopt(values, "a change", time_ns(event.stamp))
 
     def adopt(self, values: Mapping[str, Value | None], what: str, stamp_ns: int | None = None) -> bool:
         """Set the owner's ``values`` on this node (one atomic set, through its checks); True if applied.

@@ -127,7 +127,9 @@ class Probe:
 
     def epoch_ns(self) -> int:
         """The newest drive epoch received [ns] (0, lock-step's, before any)."""
-        return self.epochs[-1].sec * 1_000_000_000 + self.epochs[-1].nanosec if self.epochs else 0
+        from dc_servo_friction.nodes.messages import time_ns
+
+        return time_ns(self.epochs[-1]) if self.epochs else 0
 
     def sample_stamps(self, msgs: Iterable[Any]) -> list[int]:
         """Sample times t_k [ns] of stamped messages: their stamps less the newest drive epoch (contract)."""
