@@ -251,17 +251,35 @@ def loop_matrices(
     return a, b, out
 
 
-def _margins_of(a: np.ndarray, b: np.ndarray, c: np.ndarray, dt_s: float) -> tuple[float, float]:
-    """(GM [dB], PM [deg]) of the loop (A, B, C) closed by v = u (positive feedback of C X)."""
-    # One transfer function, evaluated by polyval: a batched solve per frequency costs 100x more.
-    num, den = signal.ss2tf(a, b, c, np.zeros((1, 1)))
-    num = -np.asarray(num[0])  # negative-feedback loop gain G = -C (zI - A)^-1 B
+def _horner(coefficients: list[float], z: complex) -> complex:
+    """The polynomial (highest power first) at one complex z, by Horner's rule in the order np.polyval uses."""
+    acc = 0j
+    for c in coefficients:
+        acc = acc * z + c
+    return acc
+
+
+def _margins_of(a: np.ndarray, closed_poles: np.ndarray, dt_s: float) -> tuple[float, float]:
+    """(GM [dB], PM [deg]) of the loop (A, B, C) closed by v = u (positive feedback of C X).
+
+    ``closed_poles`` are the eigenvalues of A + B C. The negative-feedback loop gain is
+    G = -C (zI - A)^-1 B, and det(zI - A - B C) = det(zI - A) (1 + G), so G = (p_cl - p_A) / p_A with
+    the characteristic polynomials p_cl of A + B C and p_A of A: one transfer function, evaluated by
+    polyval (a batched solve per frequency costs 100x more).
+    """
+    den = np.poly(a).real
+    num = np.poly(closed_poles).real - den
+    num_l, den_l = num.tolist(), den.tolist()
 
     def gain(w: np.ndarray) -> np.ndarray:
         z = np.exp(1j * np.asarray(w, float) * dt_s)
         return np.asarray(np.polyval(num, z) / np.polyval(den, z))
 
-    gm, pm, _ = response_margins(gain, frequency_grid(dt_s, coarse=True))
+    def at(w: float) -> complex:
+        z = complex(math.cos(w * dt_s), math.sin(w * dt_s))
+        return _horner(num_l, z) / _horner(den_l, z)
+
+    gm, pm, _ = response_margins(gain, frequency_grid(dt_s, coarse=True), at)
     return gm, pm
 
 
@@ -302,18 +320,24 @@ def _matrices(
 
 
 @lru_cache(maxsize=4096)
+def _closed_poles(plant: DriveParams, regime: str, config: Config, kp: float, tau_q: float) -> np.ndarray:
+    """Closed-loop poles (eigenvalues of A + B C) of one case."""
+    a, b, c = _matrices(plant, regime, config, kp, tau_q)
+    return np.linalg.eigvals(a + b @ c)
+
+
 def _radius(plant: DriveParams, regime: str, config: Config, kp: float, tau_q: float) -> float:
     """Closed-loop pole radius of one case: the cheap half of :func:`_case`, which the searches ask first."""
-    a, b, c = _matrices(plant, regime, config, kp, tau_q)
-    return float(np.max(np.abs(np.linalg.eigvals(a + b @ c))))
+    return float(np.max(np.abs(_closed_poles(plant, regime, config, kp, tau_q))))
 
 
 @lru_cache(maxsize=4096)
 def _case(  # noqa: PLR0917 - a cache key
     plant: DriveParams, regime: str, config: Config, kp: float, tau_q: float, name: str
 ) -> LoopMargins:
-    gm, pm = _margins_of(*_matrices(plant, regime, config, kp, tau_q), config.control.dt_s)
-    return LoopMargins(name, regime, gm, pm, _radius(plant, regime, config, kp, tau_q))
+    poles = _closed_poles(plant, regime, config, kp, tau_q)
+    gm, pm = _margins_of(_matrices(plant, regime, config, kp, tau_q)[0], poles, config.control.dt_s)
+    return LoopMargins(name, regime, gm, pm, float(np.max(np.abs(poles))))
 
 
 def _case_meets(  # noqa: PLR0917

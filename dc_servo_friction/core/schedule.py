@@ -112,7 +112,15 @@ def negative_real_crossings(at: Callable[[float], complex], w: np.ndarray, resp:
         if im_[j] == 0.0 or im_[j + 1] == 0.0:
             w_x = lo if im_[j] == 0.0 else hi
         else:  # refine the crossing on the exact response, not the grid
-            w_x = float(optimize.brentq(lambda f: at(f).imag, lo, hi, xtol=1e-13 * hi, rtol=4.0 * np.finfo(float).eps))
+            im_lo, im_hi = at(lo).imag, at(hi).imag
+            if (im_lo > 0.0) == (im_hi > 0.0):
+                # The exact form disagrees with the grid's sign at an end: there the imaginary part is at
+                # the rounding level, so that end is the crossing to rounding.
+                w_x = lo if abs(im_lo) <= abs(im_hi) else hi
+            else:
+                w_x = float(
+                    optimize.brentq(lambda f: at(f).imag, lo, hi, xtol=1e-13 * hi, rtol=4.0 * np.finfo(float).eps)
+                )
         re_x = at(w_x).real
         if re_x < 0.0:
             crossings.append(re_x)
@@ -136,19 +144,22 @@ def phase_margin(mag: np.ndarray, phase: np.ndarray, w: np.ndarray) -> tuple[flo
     return pm_deg, wc
 
 
-def response_margins(gain: Callable[[np.ndarray], np.ndarray], w: np.ndarray) -> tuple[float, float, float]:
+def response_margins(
+    gain: Callable[[np.ndarray], np.ndarray], w: np.ndarray, at: Callable[[float], complex] | None = None
+) -> tuple[float, float, float]:
     """Return (gain margin [dB], phase margin [deg], crossover [rad/s]) of a negative-feedback loop gain.
 
-    ``gain`` maps frequencies [rad/s] to the complex loop gain; w is the search grid. The margins are
-    the smallest over all crossings (:func:`negative_real_crossings`, :func:`phase_margin`); no
+    ``gain`` maps frequencies [rad/s] to the complex loop gain; w is the search grid; ``at``, if given,
+    is the same gain at one frequency (a faster scalar form for the crossings' refinement). The margins
+    are the smallest over all crossings (:func:`negative_real_crossings`, :func:`phase_margin`); no
     phase crossing gives GM = inf, no gain crossover PM = inf.
     """
     resp = gain(w)
 
-    def at(freq: float) -> complex:
+    def one(freq: float) -> complex:
         return complex(gain(np.array([freq]))[0])
 
-    crossings = negative_real_crossings(at, w, resp)
+    crossings = negative_real_crossings(at or one, w, resp)
     gm_db = min((-20.0 * math.log10(-re_x) for re_x in crossings), default=math.inf)
     pm_deg, wc = phase_margin(np.abs(resp), np.unwrap(np.angle(resp)), w)
     return gm_db, pm_deg, wc

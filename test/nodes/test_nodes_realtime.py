@@ -169,6 +169,12 @@ def _fallback_k(ctrl: NodeProcess) -> int:
     return int(re.findall(r"no model/state for sample (\d+): u_comp fades out", ctrl.stderr)[-1])
 
 
+def _in_fallback(ctrl: NodeProcess) -> bool:
+    """Whether the controller's newest model_following transition (from its log) is into the fallback."""
+    log = ctrl.stderr
+    return log.rfind("u_comp fades out") > log.rfind("model/state back")
+
+
 def test_a_realtime_run_delivers_every_sample_on_every_topic(tmp_path: Path) -> None:
     n = N
     with loop_nodes(tmp_path, nodes=("reference", "model", "controller")) as loop:
@@ -325,9 +331,10 @@ def test_u_comp_fades_out_without_a_jump_after_the_model_is_killed(tmp_path: Pat
         probe, rec = loop.probe, loop.rec
         loop.wait_running()
         ctrl, model = loop.nodes["controller"], loop.nodes["model"]
-        fallbacks_before = ctrl.stderr.count("u_comp fades out")
         model.kill()
-        probe.wait_for(lambda: ctrl.stderr.count("u_comp fades out") > fallbacks_before, 10.0, "the fallback")
+        # By state, not by a new line: under load the controller may already be in the fallback (a late model
+        # sample) when the model is killed, and then it logs no new transition.
+        probe.wait_for(lambda: _in_fallback(ctrl), 10.0, "the fallback")
         first_k = _fallback_k(ctrl)
         probe.wait_for(
             lambda: _newest_k(probe, rec["controller/compensation"]) >= first_k + SETTLE, WAIT_S, "compensation samples"
