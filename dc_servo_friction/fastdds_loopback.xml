@@ -31,6 +31,12 @@
     <participant profile_name="dc_servo_loopback" is_default_profile="true">
       <rtps>
         <builtin>
+          <!-- A participant that dies without saying goodbye (SIGKILL, a crash) is dropped by its peers
+               after 3 s, not Fast DDS's default 20 s: a restarted controller takes over that soon. -->
+          <discovery_config>
+            <leaseDuration><sec>3</sec></leaseDuration>
+            <leaseAnnouncement><sec>0</sec><nanosec>500000000</nanosec></leaseAnnouncement>
+          </discovery_config>
           <readerHistoryMemoryPolicy>PREALLOCATED_WITH_REALLOC</readerHistoryMemoryPolicy>
           <writerHistoryMemoryPolicy>PREALLOCATED_WITH_REALLOC</writerHistoryMemoryPolicy>
           <metatrafficUnicastLocatorList>
