@@ -229,7 +229,9 @@ def _run(args: argparse.Namespace) -> int:
         file=sys.stderr,
     )
     previous_term = signal.signal(signal.SIGTERM, _sigterm_as_interrupt)
-    previous_int = signal.getsignal(signal.SIGINT)
+    # Ctrl-C and `kill -INT` stop the run even where SIGINT came ignored (a background job of a
+    # non-interactive shell, or a parent that ignores it): Python then installs no handler itself.
+    previous_int = signal.signal(signal.SIGINT, signal.default_int_handler)
     start = time.monotonic()
     failed: list[tuple[str, int]] = []
     interrupted = False

@@ -83,10 +83,21 @@ def _alive(pid: int) -> bool:
         return False
 
 
+#: Exec argv[1:] with SIGINT ignored.
+IGNORING_SIGINT = (
+    "import os, signal, sys; signal.signal(signal.SIGINT, signal.SIG_IGN); os.execv(sys.argv[1], sys.argv[1:])"
+)
+
+
 def _start_long_run(out: Path) -> tuple[subprocess.Popen[str], list[int]]:
-    """`dc-servo run` as a terminal job (its own session and group); wait until the drive runs."""
+    """`dc-servo run` as a terminal job (its own session and group); wait until the drive runs.
+
+    Started with SIGINT ignored, as a background job of a non-interactive shell is: it still stops on SIGINT.
+    """
     env = ros_env(domain_id=fresh_domain(), force_localhost=True)
-    cmd = [sys.executable, "-m", "dc_servo_friction.cli.main", "run", "--duration", "60", "--out", str(out), "--quiet"]
+    run = [sys.executable, "-m", "dc_servo_friction.cli.main", "run", "--duration", "60", "--out", str(out), "--quiet"]
+    # An ignored signal stays ignored across exec.
+    cmd = [sys.executable, "-c", IGNORING_SIGINT, *run]
     proc = subprocess.Popen(
         cmd,
         env=env,
