@@ -60,3 +60,13 @@ def drive_median(run: RunData, key: str) -> float:
     """The median of diagnostics key ``key`` over the drive's statuses (NaN without)."""
     values = drive_values(run, key)
     return float(np.median(values)) if values else math.nan
+
+
+def node_medians(run: RunData, key: str) -> dict[str, float]:
+    """Per node (status name), the median of diagnostics key ``key`` over its statuses (nodes without it left out)."""
+    series: dict[str, list[float]] = {}
+    for d in run.diagnostics:
+        value = number(d.values.get(key, ""))
+        if value is not None:
+            series.setdefault(d.name, []).append(value)
+    return {node: float(np.median(values)) for node, values in sorted(series.items())}

@@ -23,7 +23,13 @@ from typing import Any
 
 import numpy as np
 
-from dc_servo_friction.analysis.diagnostics import KeyStats, diagnostics_summary, drive_median, drive_values
+from dc_servo_friction.analysis.diagnostics import (
+    KeyStats,
+    diagnostics_summary,
+    drive_median,
+    drive_values,
+    node_medians,
+)
 from dc_servo_friction.analysis.metrics import CHATTER_LIMIT_V, CHATTER_STEP_V, Metrics, compute, ratio_vs_none
 from dc_servo_friction.bag.align import read_bag
 from dc_servo_friction.bag.reader import resolve_bags
@@ -55,6 +61,8 @@ class LoopStats:
             sample (core.timing.in_time_fraction of its tick counters, as of its last diagnostics
             status); NaN without the drive's diagnostics.
         skipped_periods: Periods the real-time drive skipped to stay aligned (its last status; -1 without).
+        cpu_us_per_sample: Per node (status name), its process's CPU time per sample [us]: the median
+            over its diagnostics windows (each window's CPU time over the samples it handled).
         diagnostics: Per node (status name), numeric key -> :class:`KeyStats`.
         diagnostics_messages: Number of diagnostics statuses in the bag.
         worst_level: Highest diagnostics level seen (0 OK, 1 WARN, 2 ERROR, 3 STALE; -1 none).
@@ -73,6 +81,7 @@ class LoopStats:
     late_commands: int
     in_time_fraction: float = math.nan
     skipped_periods: int = -1
+    cpu_us_per_sample: dict[str, float] = field(default_factory=dict)
     diagnostics: dict[str, dict[str, KeyStats]] = field(default_factory=dict)
     diagnostics_messages: int = 0
     worst_level: int = -1
@@ -179,6 +188,7 @@ def loop_statistics(run: RunData, nominal_rate_hz: float) -> LoopStats | None:
         late_commands=int((latency > period_ms).sum()) if run.timing_mode == "realtime" else -1,
         in_time_fraction=in_time_fraction({k: v.last for k, v in drive.items()}),
         skipped_periods=int(drive["skipped_periods"].last) if "skipped_periods" in drive else -1,
+        cpu_us_per_sample=node_medians(run, "cpu_us_per_sample"),
         diagnostics=diagnostics,
         diagnostics_messages=len(run.diagnostics),
         worst_level=max(levels) if levels else -1,
@@ -367,6 +377,9 @@ def format_bag(r: BagReport) -> str:
             )
             if loop.in_time_fraction < IN_TIME_OK:
                 lines.append(f"  remedy           the loop missed deadlines: try {', or '.join(REMEDIES)}")
+        if loop.cpu_us_per_sample:
+            per = ", ".join(f"{node.lstrip('/')} {us:.0f}" for node, us in loop.cpu_us_per_sample.items())
+            lines.append(f"  CPU per sample   {per} us (process CPU, median of the diagnostics windows)")
         if loop.diagnostics:
             lines.append(f"  diagnostics      {loop.diagnostics_messages} statuses, worst level {loop.worst_level}")
             for node, keys in sorted(loop.diagnostics.items()):

@@ -101,6 +101,8 @@ class ServoNode(Node):
         self._diag_pub = self.create_publisher(DiagnosticArray, topic_path("diagnostics"), 10)
         self._diag_last_ns = time.monotonic_ns()
         self._diag_last_samples = 0
+        self._diag_last_cpu_ns = time.process_time_ns()
+        self._cpu_started_ns = self._diag_last_cpu_ns
         self._log_last_ns = 0
         self.started_ns = time.monotonic_ns()
         #: Set by the process (nodes.process.run_node): a refusal stops the loop through it.
@@ -340,10 +342,15 @@ class ServoNode(Node):
         if not self.diagnostics_due(now):
             return
         span = (now - self._diag_last_ns) / NS_PER_S
-        rate = (self.samples - self._diag_last_samples) / span if span > 0 else 0.0
-        self._diag_last_ns, self._diag_last_samples = now, self.samples
+        n = self.samples - self._diag_last_samples
+        rate = n / span if span > 0 else 0.0
+        cpu_ns = time.process_time_ns()  # the whole process: this node and its middleware threads
+        cpu = (cpu_ns - self._diag_last_cpu_ns) / NS_PER_S
+        self._diag_last_ns, self._diag_last_samples, self._diag_last_cpu_ns = now, self.samples, cpu_ns
         level, message = self.status()
         kv: dict[str, str] = {"achieved_rate_hz": f"{rate:.1f}", "samples": str(self.samples)}
+        kv["cpu_cores"] = f"{cpu / span:.3f}" if span > 0 else "nan"
+        kv["cpu_us_per_sample"] = f"{cpu / n * 1e6:.1f}" if n > 0 else "nan"
         for name, s in self.stats.items():
             w = s.window()
             for q in ("p50", "p99", "max"):
@@ -365,6 +372,9 @@ class ServoNode(Node):
         """Timing statistics over the whole run (printed at shutdown)."""
         wall = (time.monotonic_ns() - self.started_ns) / NS_PER_S
         out: dict[str, Any] = {"node": self.get_name(), "samples": self.samples, "wall_s": round(wall, 3)}
+        cpu = (time.process_time_ns() - self._cpu_started_ns) / NS_PER_S
+        out["cpu_s"] = round(cpu, 3)
+        out["cpu_us_per_sample"] = round(cpu / self.samples * 1e6, 1) if self.samples else None
         for name, s in self.stats.items():
             out[name + "_s"] = {k: (v if k == "n" else float(f"{v:.3e}")) for k, v in s.run().items()}
         out["rejected"] = dict(self.rejected)
@@ -375,7 +385,9 @@ class ServoNode(Node):
     def print_report(self) -> None:
         """Print the timing statistics: one readable line per statistic and one strict-JSON line."""
         rep = self.timing_report()
-        lines = [f"[{self.get_name()}] timing: {rep['samples']} samples in {rep['wall_s']} s"]
+        per = rep["cpu_us_per_sample"]
+        cpu = f", CPU {rep['cpu_s']} s" + (f" ({per:g} us per sample)" if per is not None else "")
+        lines = [f"[{self.get_name()}] timing: {rep['samples']} samples in {rep['wall_s']} s{cpu}"]
         for name, s in self.stats.items():
             r = s.run()
             if r["n"]:

@@ -121,3 +121,13 @@ def test_a_lockstep_bag_takes_the_loops_pace_from_the_drive_not_from_its_simulat
     assert loop.latency_p50_ms == 0.5 and loop.latency_max_ms == 0.6
     real_time = loop_statistics(_run(statuses), 1000.0)
     assert real_time is not None and real_time.achieved_rate_hz == 1000.0  # from the receive times
+
+
+def test_analyze_reports_each_nodes_cpu_per_sample_as_the_median_of_its_windows() -> None:
+    statuses = [_status("/drive", cpu_us_per_sample=v) for v in (900, 60, 80)]  # the first window: start-up
+    statuses += [_status("/controller", cpu_us_per_sample=v) for v in (40, 50)]
+    statuses.append(DiagnosticSample(0, "/model", 0, "running", {"cpu_us_per_sample": "nan"}))
+    loop = loop_statistics(_run(statuses), 1000.0)
+    assert loop is not None
+    assert loop.cpu_us_per_sample == {"/controller": 45.0, "/drive": 80.0}
+    assert loop.as_dict()["cpu_us_per_sample"] == {"/controller": 45.0, "/drive": 80.0}

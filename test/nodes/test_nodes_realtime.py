@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import itertools
 import math
+import os
 import re
 import time
 from collections.abc import Iterator, Mapping
@@ -208,6 +209,14 @@ def test_a_realtime_run_delivers_every_sample_on_every_topic(tmp_path: Path) -> 
     rep = drive.timing_report()
     assert rep["samples"] > n
     assert rep["command_latency_s"]["n"] > 0.9 * n
+    # CPU per node: the process's CPU time, at most every core for the whole wall time, over its samples.
+    for name in ("drive", "controller", "model", "reference"):
+        r = loop.nodes[name].timing_report()
+        assert 0.0 < r["cpu_s"] <= r["wall_s"] * (os.cpu_count() or 1) + 0.1, (name, r["cpu_s"], r["wall_s"])
+        assert r["cpu_us_per_sample"] == pytest.approx(r["cpu_s"] / r["samples"] * 1e6, rel=0.01, abs=0.1), name
+    windows = [d for d in probe.diagnostics_of("drive") if d["cpu_us_per_sample"] != "nan"]
+    assert windows and all(float(d["cpu_us_per_sample"]) > 0.0 for d in windows), windows[-1:]
+    assert all(0.0 < float(d["cpu_cores"]) <= (os.cpu_count() or 1) + 0.05 for d in windows), windows[-1:]
 
 
 def test_a_second_publisher_and_bad_commands_on_drive_command_are_detected(tmp_path: Path) -> None:
