@@ -128,7 +128,12 @@ class FollowerNode(ServoNode):
         self.started()
         while not stop:
             due = self.due
-            executor.spin_once(timeout_sec=0.1 if due is None else max(0.0, (due - time.monotonic_ns()) / NS_PER_S))
+            if due is None:
+                executor.spin_once(timeout_sec=0.1)
+            elif (wait := due - time.monotonic_ns()) > 0:
+                # A sleep, not a spin, until the deferred publish: a spin builds a wait set, which cost more
+                # CPU than the publish itself (a sample arriving meanwhile is taken right after it).
+                time.sleep(wait / NS_PER_S)
             now = time.monotonic_ns()
             due = self.due
             if due is not None and now >= due:
