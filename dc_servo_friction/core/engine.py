@@ -31,6 +31,7 @@ from dc_servo_friction.core.compiled import ROW as _ROW
 from dc_servo_friction.core.controller import PositionController
 from dc_servo_friction.core.drive import DcDrive
 from dc_servo_friction.core.guard import guard
+from dc_servo_friction.core.loop import loop_key
 from dc_servo_friction.core.names import ENGINE_BACKENDS
 from dc_servo_friction.core.noload import NoLoadLoop
 from dc_servo_friction.core.params import Config, FrictionParams
@@ -87,6 +88,18 @@ def scale_of(config: Config) -> float:
 def gain_for(config: Config) -> GainDecision:
     """Schedule Kp for this configuration's reference (eq. 11), then guard the whole loop (:func:`.guard.guard`)."""
     return guard(config, _schedule_gain(config.nominal_drive, config.control, scale_of(config)))
+
+
+def decision_inputs(config: Config) -> tuple[Config, float]:
+    """What :func:`gain_for`'s gain, filter and loop check depend on: the loop and the scheduled Kp [V/rad].
+
+    Two configurations with equal inputs get the same decision from the guard's cache, without a
+    whole-loop check; a live change whose inputs differ needs one (nodes.offloop, core.switch).
+
+    Raises:
+        ConfigError: The schedule refuses the gain (``control.stability_policy = refuse``).
+    """
+    return loop_key(config), _schedule_gain(config.nominal_drive, config.control, scale_of(config)).kp
 
 
 # The margin search costs far more than a compiled run; sweeps and mode comparisons repeat it with

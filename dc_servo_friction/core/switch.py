@@ -34,22 +34,30 @@ def first_sample_after(t_ns: int, dt_s: float) -> int:
 #: the change: the time its ``/parameter_events`` message has to reach the nodes that follow it.
 SWITCH_MARGIN = 2
 
+#: A change that needs a new gain decision (a whole-loop check, nodes.offloop) applies from the first
+#: sample stamped more than this long [s] after it: the time the check has, off the loop, on every node.
+SWITCH_LEAD_S = 1.0
 
-def switch_sample(change_ns: int | None, newest: int, dt_s: float) -> int:
+
+def switch_sample(change_ns: int | None, newest: int, dt_s: float, *, checked: bool = False) -> int:
     """The sample from which a live parameter change applies (the controller and the model alike).
 
     Args:
         change_ns: Sample time of the change [ns] (its stamp less the drive's epoch); None if unknown.
         newest: The newest sample the node has taken (-1 before the first).
         dt_s: Period [s].
+        checked: The change needs a new gain decision (:data:`SWITCH_LEAD_S`).
 
     Returns:
-        The first sample stamped more than :data:`SWITCH_MARGIN` periods after the change; but never a
-        sample already taken, and the next one (``newest + 1``) when the change is unknown or lies
-        more than a second ahead (a stamp on another clock).
+        The first sample stamped more than :data:`SWITCH_MARGIN` periods (``checked``: more than
+        :data:`SWITCH_LEAD_S`, and at least that margin) after the change; but never a sample
+        already taken, and the next one (``newest + 1``) when the change is unknown or lies more
+        than a second beyond that (a stamp on another clock).
     """
     after = newest + 1
     if change_ns is None:
         return after
-    k = first_sample_after(change_ns + stamp_ns(SWITCH_MARGIN, dt_s), dt_s)
-    return k if after <= k <= after + round(1.0 / dt_s) else after
+    margin_ns = stamp_ns(SWITCH_MARGIN, dt_s)
+    lead_ns = max(margin_ns, round(SWITCH_LEAD_S * 1e9)) if checked else margin_ns
+    k = first_sample_after(change_ns + lead_ns, dt_s)
+    return k if after <= k <= after + round((1.0 + (lead_ns - margin_ns) * 1e-9) / dt_s) else after

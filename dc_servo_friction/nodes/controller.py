@@ -38,6 +38,7 @@ import dataclasses
 import sys
 import time
 from collections import deque
+from concurrent.futures import Future
 from typing import Any
 
 from rcl_interfaces.msg import ParameterEvent
@@ -52,16 +53,19 @@ from dc_servo_friction.core.reference import reference_at, trajectory_of
 from dc_servo_friction.core.resume import resumes_after
 from dc_servo_friction.core.schedule import GainDecision, without_gain_choice
 from dc_servo_friction.core.schema import ConfigError
-from dc_servo_friction.core.switch import switch_sample
+from dc_servo_friction.core.switch import SWITCH_LEAD_S, switch_sample
 from dc_servo_friction.core.timing import NS_PER_S, Gate, StampGate, sample_of
 from dc_servo_friction.nodes.base import ServoNode
 from dc_servo_friction.nodes.messages import check_joint_state, data_qos, joint_state, stamp_of, state_qos, time_ns
+from dc_servo_friction.nodes.offloop import off_loop, plan_check
 from dc_servo_friction.nodes.process import StopFlag, run_node, spin_batch
 
 #: Lock-step: how long [s] a fresh controller waits for sample 0 before it answers a later first sample.
 JOIN_S = 2.0
 #: (omega_0 [rad/s], i_A0 [A]) of one model sample, or None.
 Model = tuple[float, float] | None
+#: A change's gain decision and core controller.
+Prepared = tuple[GainDecision, PositionController]
 
 
 def _loop_of(config: Config) -> Config:
@@ -93,14 +97,18 @@ class ControllerNode(ServoNode):
         self._first_drop_ns: int | None = None
         self._prepared: tuple[Config, GainDecision, PositionController] | None = None
         self._built_from: Config | None = None
-        #: An accepted change and the sample it applies from (core.switch), until that sample.
-        self._staged: tuple[Config, int] | None = None
+        #: An accepted change, the sample it applies from (core.switch), whether it needs a whole-loop
+        #: check, and that check off the loop (nodes.offloop; None: done in the set), until that sample.
+        self._staged: tuple[Config, int, bool, Future[Prepared] | None] | None = None
+        #: The change check_values accepted last: (config, it needs a check, the check off the loop or None).
+        self._checked: tuple[Config, bool, Future[Prepared] | None] | None = None
+        self._late_from: int | None = None  # the staged change's sample, passed before its check was done
         self.stepped_k = -1  # newest sample the core stepped on (a gap after it: resume)
         self._last_state_ns = time.monotonic_ns()
         self._build(self.config)
         self.get_logger().info(f"{self.ctrl.mode}: {self.decision.describe()}")
 
-    def _prepare(self, config: Config) -> tuple[GainDecision, PositionController]:
+    def _prepare(self, config: Config) -> Prepared:
         """The gain decision and the core controller of ``config``; refused as at start-up.
 
         Raises:
@@ -141,8 +149,19 @@ class ControllerNode(ServoNode):
         return not keep
 
     def check_values(self, config: Config) -> None:
-        """A runtime change must give a valid gain schedule and controller, as at start-up (kept for the apply)."""
+        """A runtime change must give a valid gain schedule and controller, as at start-up (kept for the apply).
+
+        A change of the gain decision's inputs in a running real-time loop is checked off the loop
+        where the check cannot refuse it (nodes.offloop.plan_check); otherwise here, and a failing
+        check refuses the set.
+        """
+        base = self._staged[0] if self._staged is not None else self._built_from
+        checked, off = plan_check(config, base, running=self.stepped_k >= 0, lockstep=self.lockstep)
+        if off:
+            self._checked = (config, True, off_loop(lambda: self._prepare(config)))
+            return
         self._prepared = (config, *self._prepare(config))
+        self._checked = (config, checked, None)
 
     def apply_config(self, config: Config) -> None:
         """Rebuild the controller for a parameter change, from the change's sample (core.switch) on.
@@ -150,22 +169,53 @@ class ControllerNode(ServoNode):
         Before the first drive sample at once. The filters restart at rest, unless only the gain
         choice changed and the gain did not: then the controller and its state are kept.
         """
+        checked, job = False, None
+        if self._checked is not None and self._checked[0] == config:
+            _, checked, job = self._checked
+        self._checked = None
         if self.stepped_k < 0:
-            self._switch(config, None)
+            self._switch(config, None, job)
             return
         # The sample of the clock now; its /parameter_events message, a few microseconds older, gives the
         # sample the model takes, and replaces this one when it comes back (_on_parameter_event).
-        self._staged = (config, self._switch_sample(self.get_clock().now().nanoseconds))
+        self._staged = (config, self._switch_sample(self.get_clock().now().nanoseconds, checked), checked, job)
+        self._late_from = None
 
-    def _switch_sample(self, change_ns: int) -> int:
-        return switch_sample(None if self.epoch_ns is None else change_ns - self.epoch_ns, self.stepped_k, self.dt_s)
+    def _switch_sample(self, change_ns: int, checked: bool) -> int:
+        change = None if self.epoch_ns is None else change_ns - self.epoch_ns
+        return switch_sample(change, self.stepped_k, self.dt_s, checked=checked)
 
     def _on_parameter_event(self, event: ParameterEvent) -> None:
         """This node's own change, back from /parameter_events: apply it from the sample its stamp gives."""
-        if self._staged is not None and event.node == self.get_fully_qualified_name():
-            self._staged = (self._staged[0], self._switch_sample(time_ns(event.stamp)))
+        staged = self._staged
+        if staged is not None and event.node == self.get_fully_qualified_name():
+            self._staged = (staged[0], self._switch_sample(time_ns(event.stamp), staged[2]), staged[2], staged[3])
 
-    def _switch(self, config: Config, k: int | None) -> None:
+    def _take_staged(self, k: int) -> None:
+        """At or past the staged change's sample: switch, or (its check not done yet) wait and say so once."""
+        assert self._staged is not None
+        config, at, _, job = self._staged
+        if job is not None and not job.done():
+            if self._late_from is None:
+                self._late_from = at
+                self.note_later(
+                    f"the whole-loop check of the change is not done by sample {at} "
+                    f"({SWITCH_LEAD_S:g} s after the set): the change applies once it is"
+                )
+            return
+        self._staged = None
+        if self._late_from is not None:
+            self.get_logger().warning(f"the change applies late, from sample {k} instead of {self._late_from}")
+            self._late_from = None
+        self._switch(config, k, job)
+
+    def _switch(self, config: Config, k: int | None, job: Future[Prepared] | None = None) -> None:
+        if job is not None:
+            try:
+                self._prepared = (config, *job.result())
+            except ConfigError as exc:
+                self.get_logger().error(f"the change cannot be applied, the previous loop runs on: {exc}")
+                return
         at = "" if k is None else f" from sample {k}"
         if self._build(config):
             self.note_later(f"controller rebuilt{at}: {self.ctrl.mode}: {self.decision.describe()}")
@@ -227,8 +277,9 @@ class ControllerNode(ServoNode):
         stamp, verdict = accepted
         if verdict is Gate.RESTART:
             if self._staged is not None:  # its sample was the old run's: apply it now
-                self._switch(self._staged[0], None)
+                config, _, _, job = self._staged
                 self._staged = None
+                self._switch(config, None, job)
             self.ctrl.reset()
             self.model_samples.clear()
             self.pending.clear()
@@ -263,8 +314,7 @@ class ControllerNode(ServoNode):
         """Answer drive sample k: one core step, then drive/command at once, then controller/compensation."""
         staged = self._staged
         if staged is not None and k >= staged[1]:
-            self._staged = None
-            self._switch(staged[0], k)
+            self._take_staged(k)
         th, w, i, applied = sample
         r, _ = reference_at(self.traj, k)
         mw, mi = model if model is not None else (None, None)

@@ -28,6 +28,7 @@ controller's values at start and after every change, and refuses a set of them o
 from __future__ import annotations
 
 import sys
+from concurrent.futures import Future
 
 from sensor_msgs.msg import JointState
 
@@ -35,10 +36,13 @@ from dc_servo_friction.core.engine import gain_for
 from dc_servo_friction.core.noload import NoLoadLoop
 from dc_servo_friction.core.params import Config
 from dc_servo_friction.core.reference import reference_at
+from dc_servo_friction.core.schedule import GainDecision
+from dc_servo_friction.core.schema import ConfigError
 from dc_servo_friction.core.switch import switch_sample
 from dc_servo_friction.core.timing import stamp_ns
 from dc_servo_friction.nodes.follower import FollowerNode, shed_backlog
 from dc_servo_friction.nodes.messages import joint_state
+from dc_servo_friction.nodes.offloop import off_loop, plan_check
 from dc_servo_friction.nodes.process import run_node
 
 
@@ -53,20 +57,30 @@ class ModelNode(FollowerNode):
         self._state_msg = joint_state()
         self._cmd_msg = joint_state()
         self.lead = self.timing.model_lead
-        #: A change and the sample it applies from (core.switch), until that sample is computed.
-        self._staged: tuple[Config, int] | None = None
+        #: A change, the sample it applies from (core.switch), whether it needs a whole-loop check, and
+        #: that check off the loop (nodes.offloop; None: done in the set), until that sample is computed.
+        self._staged: tuple[Config, int, bool, Future[GainDecision] | None] | None = None
+        #: The change check_values accepted last: (config, it needs a check, the check off the loop or None).
+        self._checked: tuple[Config, bool, Future[GainDecision] | None] | None = None
         self._lead_due = False  # real time: 0..lead still to publish once the epoch is known
 
     def build(self, config: Config) -> None:
         """The no-load loop of ``config`` at sample 0."""
         super().build(config)
         self.loop_model = NoLoadLoop(config, gain_for(config).kp)
+        self.loop_config = config
         self.next = 0  # next model sample to compute
         self.publish_floor = -1  # first sample to publish (set by the first drive sample)
 
     def check_values(self, config: Config) -> None:
-        """A runtime change must also give a valid gain schedule."""
+        """A runtime change must also give a valid gain schedule (as the controller checks it: nodes.controller)."""
+        base = self._staged[0] if self._staged is not None else self.loop_config
+        checked, off = plan_check(config, base, running=self.last_k >= 0, lockstep=self.timing.lockstep)
+        if off:
+            self._checked = (config, True, off_loop(lambda: gain_for(config)))
+            return
         gain_for(config)
+        self._checked = (config, checked, None)
 
     def apply_config(self, config: Config) -> None:
         """The no-load loop with the new values from the change's sample on (see the module docstring).
@@ -75,23 +89,33 @@ class ModelNode(FollowerNode):
         from (core.switch): samples published ahead from there on are published again; a later one
         waits for :meth:`_advance`. Any other change applies from the next sample not yet published.
         """
+        checked, job = False, None
+        if self._checked is not None and self._checked[0] == config:
+            _, checked, job = self._checked
+        self._checked = None
         upto = self.next
         stamp = self.owner_follow.change_stamp_ns if self.owner_follow is not None else None
         if stamp is None or self.epoch_ns is None or self.last_k < 0:
             k = upto
         else:
-            k = switch_sample(stamp - self.epoch_ns, self.last_k, self.dt_s)
-        self._staged = (config, k)
-        if k < upto:
-            self.count("republished_after_change", upto - k)
+            k = switch_sample(stamp - self.epoch_ns, self.last_k, self.dt_s, checked=checked)
+        self._staged = (config, k, checked, job)
         self.note_later(f"no-load loop with the new values from sample {k}")
         self._advance(upto - 1)
 
     def _switch(self) -> None:
         """Replay the no-load loop from sample 0 with the staged values; publish from their sample on."""
         assert self._staged is not None
-        config, k = self._staged
+        config, k, _, job = self._staged
         self._staged = None
+        if job is not None:
+            try:
+                job.result()  # the decision, in the guard's cache now: build() takes it from there
+            except ConfigError as exc:
+                self.get_logger().error(f"the change cannot be applied, the no-load loop runs on: {exc}")
+                return
+        if k < self.next:
+            self.count("republished_after_change", self.next - k)
         floor = max(self.publish_floor, k)
         self.build(config)
         self.publish_floor = floor
@@ -103,7 +127,9 @@ class ModelNode(FollowerNode):
         overloaded model computes the older ones unpublished and counts them (``skipped_samples``).
         """
         staged = self._staged
-        if staged is not None and target >= staged[1]:
+        # A change whose check is not done by its sample applies once it is (the samples from its sample
+        # on, published with the old values meanwhile, are published again).
+        if staged is not None and target >= staged[1] and (staged[3] is None or staged[3].done()):
             self._advance(staged[1] - 1)  # the old values up to the change (nothing if published already)
             self._switch()
         first = max(self.next, self.publish_floor)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from dc_servo_friction.core.switch import SWITCH_MARGIN, first_sample_after, switch_sample
+from dc_servo_friction.core.switch import SWITCH_LEAD_S, SWITCH_MARGIN, first_sample_after, switch_sample
 from dc_servo_friction.core.timing import stamp_ns
 
 MS = 1_000_000
@@ -43,3 +43,13 @@ def test_two_readings_microseconds_apart_give_samples_at_most_one_apart() -> Non
     for t in range(0, 5 * MS, 997):
         a, b = switch_sample(t, 0, 1e-3), switch_sample(t + 20_000, 0, 1e-3)
         assert 0 <= b - a <= 1
+
+
+def test_a_change_that_needs_a_whole_loop_check_applies_switch_lead_later() -> None:
+    lead = round(SWITCH_LEAD_S / 1e-3)
+    assert switch_sample(10 * MS + 400_000, 10, 1e-3, checked=True) == 11 + lead
+    assert switch_sample(10 * MS, 10, 1e-3, checked=True) == 11 + lead  # exactly on a sample instant: after
+    assert switch_sample(10 * MS, 2000, 1e-3, checked=True) == 2001  # in the past: the next sample
+    one_second = stamp_ns(500 + 1000 - SWITCH_MARGIN, 1e-3)  # a second beyond the lead: still taken
+    assert switch_sample(one_second, 500, 1e-3, checked=True) == 1501 + lead - SWITCH_MARGIN
+    assert switch_sample(one_second + MS, 500, 1e-3, checked=True) == 501  # another clock

@@ -304,8 +304,22 @@ def test_a_new_controller_ends_the_safe_state(tmp_path: Path) -> None:
         loop.stop_all_exit_0(killed=(ctrl,))
 
 
-def test_a_live_gain_set_applies_from_one_sample_on_the_controller_and_the_model(tmp_path: Path) -> None:
-    """``ros2 param set /controller control.Kp_xd``: both switch at the same sample (core.switch), give or take one."""
+@pytest.mark.parametrize(
+    ("key", "value"),
+    [
+        ("control.Kp_xd", 0.5),  # the gain stays clamped to the margin limit: the guard's cache has it
+        ("control.Kp_xd", 0.02),  # a gain below the limit: one whole-loop check (about 0.1 s here)
+        ("control.T_F", 0.0015),  # a new loop: a check and a search (about 0.1 s here)
+    ],
+)
+def test_a_live_set_applies_from_one_sample_on_the_controller_and_the_model_and_never_stalls_the_loop(
+    tmp_path: Path, key: str, value: float
+) -> None:
+    """``ros2 param set /controller KEY VALUE``: both switch at the same sample (core.switch), give or take one.
+
+    The whole-loop check runs off the loop (nodes.offloop), so the drive never waits for a command meanwhile:
+    before, a check longer than timing.command_timeout (50 ms) put it in its safe state.
+    """
     from rclpy.parameter import Parameter
     from rclpy.parameter_client import AsyncParameterClient
 
@@ -313,25 +327,26 @@ def test_a_live_gain_set_applies_from_one_sample_on_the_controller_and_the_model
     with loop_nodes(tmp_path, params={"timing.model_lead": 1}) as loop:
         probe, rec = loop.probe, loop.rec
         loop.wait_running()
-        ctrl, model = loop.nodes["controller"], loop.nodes["model"]
+        ctrl, model, drive = loop.nodes["controller"], loop.nodes["model"], loop.nodes["drive"]
         client = AsyncParameterClient(probe.node, "controller")
         probe.wait_for(client.services_are_ready, WAIT_S, "the controller's parameter services")
+        safe_before = drive.stderr.count("SAFE STATE")
         before = _newest_k(probe, rec["drive/state"])
-        # A gain that stays clamped to the margin limit: the guard's check is cached, so the set stalls neither
-        # node (a new gain below the limit costs a whole-loop check, docs/ros-native.md).
-        future = client.set_parameters([Parameter("control.Kp_xd", value=0.5)])
+        future = client.set_parameters([Parameter(key, value=value)])
         probe.wait_for(future.done, 10.0, "the set's reply")
-        assert future.result().results[0].successful
+        assert future.result().results[0].successful, future.result().results[0].reason
         switched = re.compile(r"(?:controller rebuilt|gain unchanged, controller state kept) from sample (\d+)")
         followed = re.compile(r"no-load loop with the new values from sample (\d+)")
         probe.wait_for(lambda: bool(switched.search(ctrl.stderr) and followed.search(model.stderr)), 10.0, "both")
         k_ctrl, k_model = int(switched.findall(ctrl.stderr)[-1]), int(followed.findall(model.stderr)[-1])
         print(f"set after drive sample {before}: the controller switched at {k_ctrl}, the model at {k_model}")
         assert k_ctrl > before and abs(k_ctrl - k_model) <= 1, (before, k_ctrl, k_model)
+        assert "applies late" not in ctrl.stderr, ctrl.stderr[-2000:]
         # The model published every sample across the change (those it had published ahead, again).
         end = k_model + 10
         probe.wait_for(lambda: _newest_k(probe, rec["model/state"]) >= end, WAIT_S, f"model sample {end}")
         assert set(range(before, end)) <= set(_ks(probe, rec["model/state"], end)), (before, k_model)
+        assert drive.stderr.count("SAFE STATE") == safe_before, drive.stderr[-2000:]
         loop.stop_all_exit_0()
 
 
