@@ -7,10 +7,13 @@ The drive and the controller run in real time at ``--rate`` (drive and controlle
 ``--rt-priority`` if permitted). A probe then alternates ``--sets`` quiet windows and ``--sets`` set
 windows of ``--phase-s / --sets`` seconds each on the same pair (so the machine's noise hits both
 alike); in each set window it calls ``set_parameters`` on ``/controller`` once per key, alternating
-two values of each key:
+a value of each key that it has not set before, so that every set needs a new gain decision:
 
-* ``control.Kp_xd`` (the gain schedule: the loop's margins are cached, only the gain changes);
-* ``control.T_F`` (the filter: a new loop, whose margins are searched again).
+* ``control.Kp_xd`` (a new gain below the margin limit: one whole-loop check);
+* ``control.T_F`` (the filter: a new loop, whose margins are searched again, and a whole-loop check
+  and search).
+
+The checks run off the loop (nodes.offloop) and each change applies a second later (core.switch).
 
 Reported per key: the reply time seen by the caller (median and max, ms); per kind of window, summed:
 the drive's deadline misses (the ``deadline_misses`` counter of its ``/diagnostics`` status, read at
@@ -27,6 +30,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -35,8 +39,11 @@ from dc_servo_friction.rosenv import private_domain_id, ros_env
 from dc_servo_friction.system.plan import node_command, ros_args
 from dc_servo_friction.system.probe import Probe
 
-#: The keys set, each with the two values it alternates between.
-KEYS: dict[str, tuple[float, float]] = {"control.Kp_xd": (0.08, 0.1), "control.T_F": (1.2e-3, 1.0e-3)}
+#: The keys set, each with its value in set window i (a new one every time: a new gain decision each).
+KEYS: dict[str, Callable[[int], float]] = {
+    "control.Kp_xd": lambda i: 0.05 + 0.002 * i,  # Kp = 5.0, 5.2, ... V/rad at x_d = 0.01 rad (limit 18.7)
+    "control.T_F": lambda i: 1.0e-3 * (1.0 + 0.02 * (i + 1)),
+}
 
 
 def drive_counter(diagnostics: list[Any], name: str) -> int | None:
@@ -103,7 +110,7 @@ def run(args: argparse.Namespace, tmp: Path) -> dict[str, Any]:
             quiet += c1 - c0
             end = time.monotonic() + window
             for key, values in KEYS.items():
-                set_once(key, values[i % 2])
+                set_once(key, values(i))
                 probe.spin_for(max(0.0, min(window / len(KEYS), end - time.monotonic())))
             probe.spin_for(max(0.0, end - time.monotonic()))
             during += fresh_count() - c1
