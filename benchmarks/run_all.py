@@ -250,6 +250,27 @@ def params_section(python: str, rt_priority: int) -> str:
     )
 
 
+#: The text above section 12's table.
+CPU_INTRO = (
+    "## 12. CPU per node per sample\n\n"
+    "Each node's process CPU time per sample, the median over its diagnostics windows and then over 3 real-time "
+    "`dc-servo run` of 10 s (SCHED_FIFO 20, recorder on; see the benchmark's docstring). At 1 kHz the five "
+    "processes keep the 2 cores busy, so what one node saves the others spend (they poll and busy-wait longer): "
+    "there the sum is the machine, not the work. At 250 Hz they do not, and the figures are the work per sample.\n\n"
+)
+
+
+def cpu_section(python: str) -> str:
+    """Section 12: CPU per node per sample (benchmarks/bench_cpu.py) at 250 Hz and 1 kHz."""
+    paths = []
+    for rate in (250, 1000):
+        path = ROOT / "out" / f"bench-cpu-{rate}.json"
+        run([python, "benchmarks/bench_cpu.py", "--rate", str(rate), "--label", f"{rate} Hz", "--json", rel(path)], 900)
+        paths.append(rel(path))
+    out = run([python, "benchmarks/bench_cpu.py", "--table", *paths], 60).stdout
+    return CPU_INTRO + "`benchmarks/bench_cpu.py --rate R` (3 runs of 10 s, medians) [us]:\n\n" + out
+
+
 def _table(results: list[dict[str, Any]]) -> str:
     sys.path.insert(0, str(ROOT / "benchmarks"))
     from bench_ros import table
@@ -276,7 +297,7 @@ def _kept_section(path: Path, heading: str, until: str) -> str:
 
 
 def _kept_ros_sections(path: Path) -> str:
-    """The ROS sections (4-7) of the present BENCHMARKS.md."""
+    """The ROS sections (4-7 and 12) of the present BENCHMARKS.md."""
     return _kept_section(path, ROS_HEADING, "\n_Total time of `make bench`")
 
 
@@ -344,6 +365,7 @@ def main(argv: list[str] | None = None) -> int:
         parts.append(stop_section(python, args.stop_rounds, args.rt_priority))
         parts.append(flood_section(python))
         parts.append(params_section(python, args.rt_priority))
+        parts.append(cpu_section(python))
     parts.append(f"\n_Total time of `make bench`: {time.perf_counter() - started:.0f} s._\n")
     (ROOT / "BENCHMARKS.md").write_text("\n".join(parts), encoding="utf-8")
     print("[bench] wrote BENCHMARKS.md", file=sys.stderr)
