@@ -213,7 +213,7 @@ class ControllerNode(ServoNode):
         if job is not None:
             try:
                 self._prepared = (config, *job.result())
-            except ConfigError as exc:
+            except Exception as exc:  # refused or failed off the loop: the loop must run on, as a set refused
                 self.get_logger().error(f"the change cannot be applied, the previous loop runs on: {exc}")
                 return
         at = "" if k is None else f" from sample {k}"

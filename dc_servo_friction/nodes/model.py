@@ -37,7 +37,6 @@ from dc_servo_friction.core.noload import NoLoadLoop
 from dc_servo_friction.core.params import Config
 from dc_servo_friction.core.reference import reference_at
 from dc_servo_friction.core.schedule import GainDecision
-from dc_servo_friction.core.schema import ConfigError
 from dc_servo_friction.core.switch import switch_sample
 from dc_servo_friction.core.timing import stamp_ns
 from dc_servo_friction.nodes.follower import FollowerNode, shed_backlog
@@ -111,7 +110,7 @@ class ModelNode(FollowerNode):
         if job is not None:
             try:
                 job.result()  # the decision, in the guard's cache now: build() takes it from there
-            except ConfigError as exc:
+            except Exception as exc:  # refused or failed off the loop: the loop must run on, as a set refused
                 self.get_logger().error(f"the change cannot be applied, the no-load loop runs on: {exc}")
                 return
         if k < self.next:
