@@ -4,7 +4,8 @@ The controller owns the loop keys that the model shares (nodes.owner). A change 
 on both at the same sample, or the no-load model and the controller would run different loops for a
 while. The rule, of the contract: a change applies from the first sample stamped more than
 :data:`SWITCH_MARGIN` periods after the stamp of the controller's ``/parameter_events`` message that
-announces it. Both nodes read that one message (the controller its own, when it comes back), so both
+announces it; for a change that needs a new gain decision (a whole-loop check, which both nodes run off
+the loop: nodes.offloop) more than :data:`SWITCH_LEAD_S`, the time that check has. Both nodes read that one message (the controller its own, when it comes back), so both
 take the same sample unless the message reaches one of them only after that sample; each then applies
 the change from its next sample. Until its own message is back, the controller holds the sample of
 its clock when it accepted the set, which is a little later. In real time the stamps are ROS time,
