@@ -1,17 +1,17 @@
 """When a live parameter change applies: the same sample boundary on every node (no rclpy).
 
-The controller owns the loop keys that the model shares (nodes.owner). A change of them must take effect
-on both at the same sample, or the no-load model and the controller would run different loops for a
-while. The rule, of the contract: a change applies from the first sample stamped more than
-:data:`SWITCH_MARGIN` periods after the stamp of the controller's ``/parameter_events`` message that
-announces it; for a change that needs a new gain decision (a whole-loop check, which both nodes run off
-the loop: nodes.offloop) more than :data:`SWITCH_LEAD_S`, the time that check has. Both nodes read that one message (the controller its own, when it comes back), so both
-take the same sample unless the message reaches one of them only after that sample; each then applies
-the change from its next sample. Until its own message is back, the controller holds the sample of
-its clock when it accepted the set, which is a little later. In real time the stamps are ROS time,
-the clocks' time base. In lock-step the clocks (``use_sim_time``) follow ``/clock``, which the drive
-publishes every ``timing.clock_divider`` samples; a change that lies in the past then applies from
-the next sample of each node.
+The controller owns the loop keys that the model shares (nodes.owner). A change of them must take effect on
+both at the same sample, or the no-load model and the controller would run different loops for a while. The
+rule, of the contract: a change applies from the first sample stamped more than :data:`SWITCH_MARGIN`
+periods after the stamp of the controller's ``/parameter_events`` message that announces it; for a change
+that needs a new gain decision (a whole-loop check, which both nodes run off the loop: nodes.offloop) more
+than :data:`SWITCH_LEAD_S`, the time that check has. Both nodes read that one message (the controller its
+own, when it comes back), so both take the same sample unless the message reaches one of them only after
+that sample; each then applies the change from its next sample. Until its own message is back, the
+controller holds the sample of its clock when it accepted the set, which is a little later. In real time the
+stamps are ROS time, the clocks' time base. In lock-step the clocks (``use_sim_time``) follow ``/clock``,
+which the drive publishes every ``timing.clock_divider`` samples; a change that lies in the past then
+applies from the next sample of each node.
 """
 
 from __future__ import annotations
