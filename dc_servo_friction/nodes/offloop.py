@@ -7,10 +7,11 @@ safe state). The controller and the model therefore run it here, in a thread of 
 loop runs on with the old values; the change applies from its switch sample (core.switch), which lies
 :data:`~dc_servo_friction.core.switch.SWITCH_LEAD_S` after the set, time the check has to finish.
 
-The thread gives way to the loop: it runs under ordinary scheduling at the lowest priority (nice 19),
-whatever real-time priority the node's threads have, and while it runs the interpreter hands the GIL
-over every :data:`SWITCH_INTERVAL_S` (instead of every 5 ms), so a callback of the loop waits for it
-at most about that long.
+The thread gives way to the loop: it runs under ordinary scheduling (SCHED_OTHER), whatever real-time
+priority the node's threads have, so a real-time loop thread always runs before it; and while it runs
+the interpreter hands the GIL over every :data:`SWITCH_INTERVAL_S` (instead of every 5 ms), so a
+callback of the loop waits for it at most about that long. It keeps the process's nice value: at nice 19
+it got so little CPU beside the other nodes of a loaded 2-core machine that its check missed the lead.
 """
 
 from __future__ import annotations
@@ -38,12 +39,9 @@ _default_interval = sys.getswitchinterval()
 
 
 def _give_way() -> None:
-    """Ordinary scheduling at nice 19 for the calling thread only (on Linux both act on a thread id)."""
-    tid = threading.get_native_id()
+    """Ordinary scheduling for the calling thread only (on Linux a thread id names one thread)."""
     with contextlib.suppress(AttributeError, OSError):
-        os.sched_setscheduler(tid, os.SCHED_OTHER, os.sched_param(0))
-    with contextlib.suppress(AttributeError, OSError):
-        os.setpriority(os.PRIO_PROCESS, tid, 19)
+        os.sched_setscheduler(threading.get_native_id(), os.SCHED_OTHER, os.sched_param(0))
 
 
 def _interval(delta: int) -> None:

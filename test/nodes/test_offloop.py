@@ -57,7 +57,9 @@ def test_the_check_runs_in_a_thread_that_gives_way_and_hands_its_result_or_error
     assert not future.done()
     release.set()
     assert future.result(timeout=10.0) == 42
-    assert seen == {"thread": True, "policy": os.SCHED_OTHER, "nice": 19, "interval": pytest.approx(SWITCH_INTERVAL_S)}
+    nice = os.getpriority(os.PRIO_PROCESS, 0)  # the process's: the thread keeps it
+    interval = pytest.approx(SWITCH_INTERVAL_S)
+    assert seen == {"thread": True, "policy": os.SCHED_OTHER, "nice": nice, "interval": interval}
     assert sys.getswitchinterval() == before
 
     def fails() -> int:
