@@ -57,7 +57,7 @@ from dc_servo_friction.core.switch import SWITCH_LEAD_S, switch_sample
 from dc_servo_friction.core.timing import NS_PER_S, Gate, StampGate, sample_of
 from dc_servo_friction.nodes.base import ServoNode
 from dc_servo_friction.nodes.messages import check_joint_state, data_qos, joint_state, stamp_of, state_qos, time_ns
-from dc_servo_friction.nodes.offloop import off_loop, plan_check
+from dc_servo_friction.nodes.offloop import accepted_for, off_loop, plan_check
 from dc_servo_friction.nodes.process import StopFlag, run_node, spin_batch
 
 #: Lock-step: how long [s] a fresh controller waits for sample 0 before it answers a later first sample.
@@ -169,9 +169,7 @@ class ControllerNode(ServoNode):
         Before the first drive sample at once. The filters restart at rest, unless only the gain
         choice changed and the gain did not: then the controller and its state are kept.
         """
-        checked, job = False, None
-        if self._checked is not None and self._checked[0] == config:
-            _, checked, job = self._checked
+        checked, job = accepted_for(self._checked, config)
         self._checked = None
         if self.stepped_k < 0:
             self._switch(config, None, job)

@@ -41,7 +41,7 @@ from dc_servo_friction.core.switch import switch_sample
 from dc_servo_friction.core.timing import stamp_ns
 from dc_servo_friction.nodes.follower import FollowerNode, shed_backlog
 from dc_servo_friction.nodes.messages import joint_state
-from dc_servo_friction.nodes.offloop import off_loop, plan_check
+from dc_servo_friction.nodes.offloop import accepted_for, off_loop, plan_check
 from dc_servo_friction.nodes.process import run_node
 
 
@@ -88,9 +88,7 @@ class ModelNode(FollowerNode):
         from (core.switch): samples published ahead from there on are published again; a later one
         waits for :meth:`_advance`. Any other change applies from the next sample not yet published.
         """
-        checked, job = False, None
-        if self._checked is not None and self._checked[0] == config:
-            _, checked, job = self._checked
+        checked, job = accepted_for(self._checked, config)
         self._checked = None
         upto = self.next
         stamp = self.owner_follow.change_stamp_ns if self.owner_follow is not None else None

@@ -89,3 +89,16 @@ def plan_check(config: Config, base: Config | None, *, running: bool, lockstep: 
     kp = inputs[1]
     clamp = config.control.stability_policy == "clamp"
     return checked, checked and running and not lockstep and clamp and kp > 0.0 and math.isfinite(kp)
+
+
+def accepted_for(
+    accepted: tuple[Config, bool, Future[T] | None] | None, config: Config
+) -> tuple[bool, Future[T] | None]:
+    """What a node's check_values accepted for ``config``: (it needs a check, the check off the loop or None).
+
+    ``accepted`` is (config, it needs a check, the check or None) as check_values kept it; a different
+    or no config gives (False, None).
+    """
+    if accepted is not None and accepted[0] == config:
+        return accepted[1], accepted[2]
+    return False, None
