@@ -35,9 +35,11 @@ PACKAGE = MANIFEST.findtext("name", "").strip()
 NAMES = runpy.run_path(str(HERE / PACKAGE / "core" / "names.py"))
 #: One executable per node; ``ros2 run dc_servo_friction <name>`` starts ``dc_servo_friction.nodes.<name>:main``.
 NODES: tuple[str, ...] = NAMES["NODE_NAMES"]
+#: The container of several nodes in one process (``dc_servo_friction.nodes.servo:main``).
+CONTAINER: str = NAMES["CONTAINER_NAME"]
 #: The user-facing CLI.
 CLI: str = NAMES["CLI_NAME"]
-EXECUTABLES = (*NODES, CLI)
+EXECUTABLES = (*NODES, CONTAINER, CLI)
 LIB_DIR = f"lib/{PACKAGE}"
 
 
@@ -74,7 +76,7 @@ setup(
     license=MANIFEST.findtext("license", "").strip(),
     python_requires=">=3.11",
     entry_points={
-        "console_scripts": [f"{name} = {PACKAGE}.nodes.{name}:main" for name in NODES]
+        "console_scripts": [f"{name} = {PACKAGE}.nodes.{name}:main" for name in (*NODES, CONTAINER)]
         + [f"{CLI} = {PACKAGE}.cli.main:main"],
     },
     cmdclass={"bdist_wheel": BdistWheelWithLaunchers},

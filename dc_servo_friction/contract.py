@@ -82,6 +82,20 @@ def timing_report_in(text: str) -> dict[str, Any] | None:
     return None
 
 
+def timing_reports_in(text: str) -> dict[str, dict[str, Any]]:
+    """Every node's timing report in ``text``, by node name (a composed process prints one per node).
+
+    Raises:
+        ValueError: A line is not strict JSON (``NaN``, ``Infinity``).
+    """
+    out: dict[str, dict[str, Any]] = {}
+    for line in text.splitlines():
+        if line.startswith(TIMING_JSON):
+            report = dict(json.loads(line.removeprefix(TIMING_JSON), parse_constant=_no_constant))
+            out[str(report.get("node"))] = report
+    return out
+
+
 @dataclass(frozen=True)
 class Topic:
     """One topic of the contract.

@@ -42,12 +42,14 @@ from dc_servo_friction.cli.common import (
 )
 from dc_servo_friction.contract import EXIT_PLANT_FAULT, plant_fault_in
 from dc_servo_friction.core.limits import check_memory
-from dc_servo_friction.core.names import STORAGES, TIMING_MODES
+from dc_servo_friction.core.names import LAYOUTS, STORAGES, TIMING_MODES
 from dc_servo_friction.core.schema import ConfigError
 from dc_servo_friction.domainlock import DomainInUseError, claim
 from dc_servo_friction.system.plan import NODES, STOP_GRACE_S
 from dc_servo_friction.system.servo import ServoSystem
 
+#: The layout of a run unless ``--layout`` says otherwise (README: why).
+DEFAULT_LAYOUT = "processes"
 #: Exit code after Ctrl-C or SIGTERM (as a shell reports SIGINT).
 EXIT_INTERRUPTED = 130
 #: Largest ROS_DOMAIN_ID (Fast DDS's port mapping with the default participant ids).
@@ -67,6 +69,13 @@ def add_parser(parser: argparse.ArgumentParser) -> None:
         choices=TIMING_MODES,
         default="lockstep",
         help="timing.mode of the nodes (default lockstep: deterministic, equals dc-servo simulate)",
+    )
+    parser.add_argument(
+        "--layout",
+        choices=LAYOUTS,
+        default=DEFAULT_LAYOUT,
+        help=f"composed: the loop nodes in one process (the container servo), the recorder in its own; "
+        f"processes: one process per node (default {DEFAULT_LAYOUT})",
     )
     parser.add_argument("--out", metavar="DIR", help="run directory: bag, params.yaml, logs/ (default out/run-<time>)")
     parser.add_argument("--storage", choices=STORAGES, default="mcap", help="bag storage (default mcap)")
@@ -131,6 +140,7 @@ def _system(args: argparse.Namespace) -> ServoSystem:
             rt_priority=args.rt_priority,
             node_args=_node_args(args.node_args),
             echo=args.verbose,
+            layout=args.layout,
         )
     except (FileExistsError, ConfigError, ValueError) as exc:
         raise CliError(str(exc), EXIT_USAGE) from None
@@ -139,8 +149,8 @@ def _system(args: argparse.Namespace) -> ServoSystem:
 def _watch(system: ServoSystem, timeout: float, show: bool) -> list[tuple[str, int]]:
     """Wait until the reference is done; show its progress; return the nodes that failed (or a timeout)."""
     tty = sys.stderr.isatty()
-    ref = system.processes["reference"]
-    drive = system.processes.get("drive")
+    ref = system.process_of("reference")
+    drive = system.process_of("drive")
     start = time.monotonic()
     last_shown = 0.0
     try:
@@ -152,7 +162,7 @@ def _watch(system: ServoSystem, timeout: float, show: bool) -> list[tuple[str, i
             if now - start > timeout:
                 print(f"dc-servo run: timeout after {timeout:g} s", file=sys.stderr)
                 return [("timeout", -1)]
-            if show and ref.progress is not None and (tty or now - last_shown >= 5.0):
+            if show and ref is not None and ref.progress is not None and (tty or now - last_shown >= 5.0):
                 last_shown = now
                 t, total = ref.progress
                 fraction = drive.in_time if drive is not None else None
@@ -168,19 +178,24 @@ def _watch(system: ServoSystem, timeout: float, show: bool) -> list[tuple[str, i
 
 
 def _report_failures(system: ServoSystem, failed: list[tuple[str, int]]) -> None:
-    if dict(failed).get("drive") == EXIT_PLANT_FAULT:
-        fault = plant_fault_in(system.processes["drive"].tail(200))
+    drive = system.process_of("drive")
+    if drive is not None and dict(failed).get(drive.name) == EXIT_PLANT_FAULT:
+        fault = plant_fault_in(drive.tail(200))
         if fault is not None:  # the one line that says it all
             print(f"dc-servo run: {fault}; run stopped, logs in {system.out}/logs/", file=sys.stderr)
             return
+    gone: set[str] = set()
     for name, rc in failed:
         if name == "timeout":
             continue
-        print(f"dc-servo run: node {name} exited early with code {rc}", file=sys.stderr)
+        hosted = system.processes[name].nodes
+        gone.update(hosted)
+        what = f"node {name}" if hosted == (name,) else f"process {name} (nodes {', '.join(hosted)})"
+        print(f"dc-servo run: {what} exited early with code {rc}", file=sys.stderr)
         tail = system.processes[name].tail()
         if tail:
             print(f"--- last lines of {system.processes[name].log_path} ---\n{tail}", file=sys.stderr)
-    others = {n: rc for n, rc in system.codes.items() if n not in dict(failed)}
+    others = {n: rc for n, rc in system.codes.items() if n not in gone}
     print(f"dc-servo run: failed; exit codes {others}; logs in {system.out}/logs/", file=sys.stderr)
     if system.bag is not None and system.bag.exists():
         print(f"dc-servo run: bag kept: {system.bag}", file=sys.stderr)

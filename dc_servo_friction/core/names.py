@@ -11,6 +11,13 @@ from __future__ import annotations
 
 #: The node executables: ``ros2 run dc_servo_friction <name>`` starts ``dc_servo_friction.nodes.<name>:main``.
 NODE_NAMES: tuple[str, ...] = ("drive", "model", "controller", "reference", "recorder")
+#: The loop nodes that one process can host together (composition; the recorder keeps a process of its own).
+COMPOSABLE_NODES: tuple[str, ...] = ("drive", "controller", "model", "reference")
+#: The container executable: ``ros2 run dc_servo_friction servo --nodes drive,controller,...``
+#: (``dc_servo_friction.nodes.servo:main``) hosts several loop nodes in one process.
+CONTAINER_NAME = "servo"
+#: How `dc-servo run` lays the nodes out over processes (``--layout``): the loop nodes in one, or one each.
+LAYOUTS: tuple[str, ...] = ("composed", "processes")
 #: The user-facing command (``dc_servo_friction.cli.main:main``).
 CLI_NAME = "dc-servo"
 #: Friction compensation modes (``compensation.mode``): the paper's two readings of eqs. 9-10 and baselines.

@@ -34,6 +34,7 @@ from dc_servo_friction.contract import (
 from dc_servo_friction.core.params import Config
 from dc_servo_friction.core.schema import SPECS, ConfigError, Value, keys_for_node, owned_keys
 from dc_servo_friction.core.timing import NS_PER_S, Gate, StampGate, Stats, TimingParams
+from dc_servo_friction.nodes.host import ONCE, Steps
 from dc_servo_friction.nodes.messages import (
     MAX_JOINT_STATE_BYTES,
     check_joint_state,
@@ -401,9 +402,9 @@ class ServoNode(Node):
         print(timing_report_line(rep), flush=True)
 
     # ---- the loop ---------------------------------------------------------------------------
-    def loop(self, executor: Any, stop: StopFlag) -> int:
-        """Run until stopped; return the exit code (subclasses override)."""
+    def steps(self, stop: StopFlag) -> Steps:
+        """The node's loop: yields its waits until stopped, returns the exit code (nodes.host; subclasses override)."""
         while not stop:
-            executor.spin_once(timeout_sec=0.1)
+            yield ONCE, 0.1
             self.maybe_publish_diagnostics()
         return 0

@@ -56,9 +56,10 @@ from dc_servo_friction.core.schema import ConfigError
 from dc_servo_friction.core.switch import SWITCH_LEAD_S, switch_sample
 from dc_servo_friction.core.timing import NS_PER_S, Gate, StampGate, sample_of
 from dc_servo_friction.nodes.base import ServoNode
+from dc_servo_friction.nodes.host import BATCH, ONCE, Steps
 from dc_servo_friction.nodes.messages import check_joint_state, data_qos, joint_state, stamp_of, state_qos, time_ns
 from dc_servo_friction.nodes.offloop import accepted_for, off_loop, plan_check
-from dc_servo_friction.nodes.process import StopFlag, run_node, spin_batch
+from dc_servo_friction.nodes.process import StopFlag, run_node
 
 #: Lock-step: how long [s] a fresh controller waits for sample 0 before it answers a later first sample.
 JOIN_S = 2.0
@@ -367,7 +368,7 @@ class ControllerNode(ServoNode):
         }
 
     # ---- loop -------------------------------------------------------------------------------
-    def loop(self, executor: Any, stop: StopFlag) -> int:
+    def steps(self, stop: StopFlag) -> Steps:
         """Wait for the drive (and the model), then answer every drive sample until stopped."""
         last_log = 0
         period = self.timing.peer_log_period
@@ -381,12 +382,12 @@ class ControllerNode(ServoNode):
             if not what:
                 break
             last_log = self.wait_log(what, last_log)
-            executor.spin_once(timeout_sec=0.05)
+            yield ONCE, 0.05
         if stop:
             return 0
         self.sub_state = self.subscribe_joint_states("drive/state", self._on_state, state_qos())
         while not stop:
-            spin_batch(executor, 0.01)  # the callbacks of 10 ms in one call; the checks below every 10 ms
+            yield BATCH, 0.01  # the callbacks of 10 ms in one call; the checks below every 10 ms
             now = time.monotonic_ns()
             if self.pending and now - self.pending[0][3] > self._model_timeout_ns:
                 self._drain_pending(now)

@@ -24,7 +24,8 @@ core.timing.CommandLatch). ``drive/friction`` carries the mean friction torque o
   the loop sleeps in the executor until ``timing.busy_wait`` before the deadline, then spins without
   sleeping, so a command that arrives just before the deadline is still taken. A whole missed
   period is skipped (the plant still integrates it with the held command, so sample time stays
-  wall time) and counted. A command answering an older sample than k-1 is a deadline miss (held);
+  wall time) and counted; its samples are published late, right away, up to :data:`LATE_PUBLISH_MAX`
+  of them (the bag keeps every sample), and a longer stall's are not (``unpublished_periods``). A command answering an older sample than k-1 is a deadline miss (held);
   one older than ``timing.command_timeout`` gives 0 V and the status "SAFE STATE" until fresh
   commands return.
 * A second source on ``drive/command`` is caught at every tick: by the number of matched
@@ -53,7 +54,7 @@ import math
 import sys
 import time
 from collections import deque
-from typing import Any
+from collections.abc import Generator
 
 from builtin_interfaces.msg import Time
 from rosgraph_msgs.msg import Clock
@@ -76,6 +77,7 @@ from dc_servo_friction.core.timing import (
     tick_key,
 )
 from dc_servo_friction.nodes.base import ServoNode
+from dc_servo_friction.nodes.host import ONCE, POLL, Steps, Wait
 from dc_servo_friction.nodes.messages import check_joint_state, epoch_qos, input_qos, joint_state, stamp_of
 from dc_servo_friction.nodes.peers import drive_waits_for
 from dc_servo_friction.nodes.process import StopFlag, run_node
@@ -84,6 +86,9 @@ _RING = 4096  # publish times kept for the command latency (4 s at 1 kHz)
 #: Lock-step: an unanswered sample is offered again after this long [s]. Long against a normal answer
 #: (sub-millisecond), so a loaded run rarely repeats one; short against a person starting nodes by hand.
 REOFFER_S = 0.5
+#: Real time: a stall of at most this many whole periods publishes their samples late, one after the other,
+#: so every sample is in the bag; a longer one integrates them unpublished (``unpublished_periods``).
+LATE_PUBLISH_MAX = 16
 #: Real time: the epoch (ROS time of sample 0) is a whole multiple of this [ns], so stamps read plainly.
 EPOCH_QUANTUM_NS = 1_000_000
 
@@ -125,6 +130,7 @@ class DriveNode(ServoNode):
             self.counters[tick_key(v)] = 0
         self.counters["deadline_misses"] = 0
         self.counters["skipped_periods"] = 0
+        self.counters["unpublished_periods"] = 0
         self.in_time = InTimeWindow(round(1.0 / self.dt_s), remedies(self.timing.rt_priority))  # the last second
         self.counters["stale_commands"] = 0
 
@@ -313,7 +319,7 @@ class DriveNode(ServoNode):
         return {"drift_ms": f"{(at - t0 - stamp_ns(k, self.dt_s)) / 1e6:.4f}"}
 
     # ---- loops ------------------------------------------------------------------------------
-    def _wait_for_peers(self, executor: Any, stop: StopFlag) -> bool:
+    def _wait_for_peers(self, stop: StopFlag) -> Generator[Wait, None, bool]:
         """Wait for the peers; False if they were not all up after ``timing.start_timeout`` (logged)."""
         last = 0
         give_up = time.monotonic_ns() + int(self.timing.start_timeout * NS_PER_S)
@@ -328,25 +334,25 @@ class DriveNode(ServoNode):
                 )
                 return False
             last = self.wait_log(what, last)
-            executor.spin_once(timeout_sec=0.05)
+            yield ONCE, 0.05
         if stop:
             return False
         self.publishers_on_command = self.sub_cmd.get_publisher_count()
         end = time.monotonic_ns() + int(self.timing.settle * NS_PER_S)
         while not stop and time.monotonic_ns() < end:
-            executor.spin_once(timeout_sec=0.02)
+            yield ONCE, 0.02
         self.get_logger().info(f"{DRIVE_STARTED} {self.timing.mode} at {self.config.control.rate_hz:g} Hz")
         return True
 
-    def loop(self, executor: Any, stop: StopFlag) -> int:
+    def steps(self, stop: StopFlag) -> Steps:
         """Wait for the peers, then run the selected timing mode until stopped (1: peers never came)."""
-        if not self._wait_for_peers(executor, stop):
+        if not (yield from self._wait_for_peers(stop)):
             return 0 if stop else 1
         self.started_ns = time.monotonic_ns()
         if self.lockstep:
-            self._run_lockstep(executor, stop)
+            yield from self._run_lockstep(stop)
         else:
-            self._run_realtime(executor, stop)
+            yield from self._run_realtime(stop)
         return EXIT_PLANT_FAULT if self.plant_fault is not None else 0
 
     def _publish_epoch(self, epoch_ns: int) -> None:
@@ -362,8 +368,7 @@ class DriveNode(ServoNode):
         self._publish_epoch(epoch)
         return mono_now + epoch - ros_now
 
-    def _run_lockstep(self, executor: Any, stop: StopFlag) -> None:
-        spin = executor.spin_once
+    def _run_lockstep(self, stop: StopFlag) -> Generator[Wait, None, None]:
         divider = self.timing.clock_divider
         self._publish_epoch(0)  # the simulation time: stamps are what /clock says
         self._publish_state(0)
@@ -374,7 +379,7 @@ class DriveNode(ServoNode):
                 last = waited
                 offered = waited
                 while not stop and (self.latch.newest_k is None or self.latch.newest_k < k - 1):
-                    spin(timeout_sec=0.05)
+                    yield ONCE, 0.05
                     now = time.monotonic_ns()
                     if now - offered > REOFFER_S * NS_PER_S:
                         offered = now
@@ -398,8 +403,7 @@ class DriveNode(ServoNode):
                 self._housekeeping(time.monotonic_ns())
         self.k = k
 
-    def _run_realtime(self, executor: Any, stop: StopFlag) -> None:
-        spin = executor.spin_once
+    def _run_realtime(self, stop: StopFlag) -> Generator[Wait, None, None]:
         dt_s = self.dt_s
         busy_ns = int(self.timing.busy_wait * NS_PER_S)
         # Non-critical work of sample k (friction, diagnostics) waits until the command answering k
@@ -421,13 +425,21 @@ class DriveNode(ServoNode):
                     continue
                 if rem <= 0:
                     break
-                spin(timeout_sec=(rem - busy_ns) / NS_PER_S if rem > busy_ns else 0.0)
+                yield (ONCE, (rem - busy_ns) / NS_PER_S) if rem > busy_ns else POLL
             skip = sched.overdue(k, now)
-            for _ in range(skip):  # whole periods missed: integrate them unpublished, stay aligned
+            late = skip <= LATE_PUBLISH_MAX  # a short stall: its samples are published late, the bag stays whole
+            for _ in range(skip):  # whole periods missed: integrate them with the held command, stay aligned
+                if late:
+                    self._publish_state(k)
                 self._advance(k)
+                if late:
+                    self._publish_friction(k)
+                    yield POLL  # a callback between them: the controller's keep-last reader takes each one
                 k += 1
             if skip:
                 self.counters["skipped_periods"] += skip
+                if not late:
+                    self.counters["unpublished_periods"] += skip
                 now = time.monotonic_ns()
             jitter.add((now - sched.deadline(k)) / NS_PER_S)
             self._tick = (sched.t0_ns, now, k)

@@ -24,6 +24,7 @@ from dc_servo_friction.core.params import Config
 from dc_servo_friction.core.reference import trajectory_of
 from dc_servo_friction.core.timing import NS_PER_S, Gate, StampGate, sample_of
 from dc_servo_friction.nodes.base import ServoNode
+from dc_servo_friction.nodes.host import ONCE, SLEEP, Steps
 from dc_servo_friction.nodes.messages import newest_qos
 from dc_servo_friction.nodes.process import StopFlag
 
@@ -116,12 +117,12 @@ class FollowerNode(ServoNode):
         else:
             self.publish_upto(k)
 
-    def loop(self, executor: Any, stop: StopFlag) -> int:
+    def steps(self, stop: StopFlag) -> Steps:
         """Wait for the peers (:meth:`waiting_for`), then follow the drive until stopped."""
         last_log = 0
         while not stop and (what := self.waiting_for()):
             last_log = self.wait_log(what, last_log)
-            executor.spin_once(timeout_sec=0.05)
+            yield ONCE, 0.05
         if stop:
             return 0
         self.sub_state = self.subscribe_joint_states("drive/state", self._on_state, newest_qos())
@@ -129,11 +130,10 @@ class FollowerNode(ServoNode):
         while not stop:
             due = self.due
             if due is None:
-                executor.spin_once(timeout_sec=0.1)
+                yield ONCE, 0.1
             elif (wait := due - time.monotonic_ns()) > 0:
-                # A sleep, not a spin, until the deferred publish: a spin builds a wait set, which cost more
-                # CPU than the publish itself (a sample arriving meanwhile is taken right after it).
-                time.sleep(wait / NS_PER_S)
+                # A sleep, not a spin, until the deferred publish (a sample arriving meanwhile is taken right after it).
+                yield SLEEP, wait / NS_PER_S
             now = time.monotonic_ns()
             due = self.due
             if due is not None and now >= due:

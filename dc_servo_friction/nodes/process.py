@@ -26,17 +26,17 @@ import gc
 import os
 import signal
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.signals import SignalHandlerOptions
-from rclpy.task import Future
 from rclpy.utilities import try_shutdown
 
 from dc_servo_friction.core.schema import ConfigError
 from dc_servo_friction.nodes.base import ServoNode
+from dc_servo_friction.nodes.host import run_loops
 from dc_servo_friction.nodes.teardown import exit_after
 from dc_servo_friction.rosenv import SUPERVISOR_ENV, apply_network_defaults, claim_process
 
@@ -119,15 +119,6 @@ class StopFlag:
         self.signum = signum
 
 
-def spin_batch(executor: Any, timeout_s: float) -> None:
-    """Run every callback that becomes ready within ``timeout_s`` [s], then return.
-
-    With the EventsExecutor the whole batch runs in C++ (one call instead of one ``spin_once``
-    round trip through Python per message). A stop signal is seen within ``timeout_s``.
-    """
-    executor.spin_until_future_complete(Future(), timeout_sec=timeout_s)
-
-
 def make_executor(kind: str = "events") -> Any:
     """The executor of ``kind`` (see the module docstring).
 
@@ -168,10 +159,22 @@ def apply_rt_priority(node: ServoNode) -> None:
 
 
 def run_node(name: str, factory: Callable[[], ServoNode], argv: list[str] | None = None) -> int:
-    """Process entry point of a node: init, build, loop, report, shut down; return the exit code.
+    """Process entry point of one node (its executable): :func:`run_nodes` with that node alone."""
+    return run_nodes(name, [(name, factory)], argv)
 
-    Only for a process of its own: once the node has run, the process ends with the returned code at
-    the latest :data:`TEARDOWN_S` after its report (:func:`~dc_servo_friction.nodes.teardown.exit_after`).
+
+def run_nodes(
+    label: str, factories: Sequence[tuple[str, Callable[[], ServoNode]]], argv: list[str] | None = None
+) -> int:
+    """Process entry point of one node or several: init, build, loop, report, shut down; return the exit code.
+
+    ``factories`` are (name, factory) in the order the nodes are built and their loops resumed
+    (nodes.host.run_loops). One node runs on its own executor kind (``ServoNode.EXECUTOR``); several
+    (composition) share one EventsExecutor, and every thread of the process gets the highest
+    ``timing.rt_priority`` among them. Errors are printed prefixed by ``label`` (and the node's name).
+    Only for a process of its own: once the nodes have run, the process ends with the returned code
+    at the latest :data:`TEARDOWN_S` after their reports
+    (:func:`~dc_servo_friction.nodes.teardown.exit_after`).
     """
     args = sys.argv if argv is None else argv
     stop = StopFlag()
@@ -182,45 +185,55 @@ def run_node(name: str, factory: Callable[[], ServoNode], argv: list[str] | None
     signal.signal(signal.SIGINT, stop.set)
     signal.signal(signal.SIGTERM, stop.set)
     follow_supervisor()
-    node: ServoNode | None = None
+    nodes: list[ServoNode] = []
     executor: Any = None
     code = 0
+    building = label
     try:
-        node = factory()
-        stop_timeout = node.timing.stop_timeout
-        if node.WATCHDOG_FROM_STOP:
+        for entry in factories:
+            building = entry[0]  # named in a ConfigError's line
+            nodes.append(entry[1]())
+        building = label
+        stop_timeout = max(n.timing.stop_timeout for n in nodes)
+        from_stop = all(n.WATCHDOG_FROM_STOP for n in nodes)
+        if from_stop:
             stop.watchdog_s = stop_timeout
-        executor = make_executor(node.EXECUTOR)
-        executor.add_node(node)
-        apply_rt_priority(node)
+        executor = make_executor(nodes[0].EXECUTOR if len(nodes) == 1 else "events")
+        for n in nodes:
+            executor.add_node(n)
+        apply_rt_priority(max(nodes, key=lambda n: n.timing.rt_priority))
         # Move everything allocated so far (rclpy, numpy, scipy) out of the collector's reach, so a
         # full collection during the loop does not walk it (a pause of many milliseconds otherwise).
         gc.collect()
         gc.freeze()
-        node.stop_flag = stop
-        code = node.loop(executor, stop)
-        if node.twins.refusal is not None:
+        for n in nodes:
+            n.stop_flag = stop
+        code = run_loops(executor, [n.steps(stop) for n in nodes])
+        if any(n.twins.refusal is not None for n in nodes):
             code = EXIT_CONFIG
-        if not node.WATCHDOG_FROM_STOP:
+        if not from_stop:
             arm_stop_watchdog(stop_timeout)
     except ConfigError as exc:
-        print(f"{name}: error: {exc}", file=sys.stderr, flush=True)
+        who = building if building == label else f"{label}: {building}"
+        print(f"{who}: error: {exc}", file=sys.stderr, flush=True)
         code = EXIT_CONFIG
     except (KeyboardInterrupt, ExternalShutdownException):
         code = 0
     finally:
-        if node is not None:
+        for node in nodes:
             try:
                 node.print_report()
             except Exception as exc:
-                print(f"{name}: cannot print the timing report: {exc}", file=sys.stderr)
-            # The work is flushed (report printed, the recorder's bag closed): a middleware teardown
+                print(f"{node.get_name()}: cannot print the timing report: {exc}", file=sys.stderr)
+        if nodes:
+            # The work is flushed (reports printed, the recorder's bag closed): a middleware teardown
             # that livelocks (nodes.teardown) can no longer change the exit code.
             exit_after(TEARDOWN_S, code)
-            # The executor lets go of the node's entities before they are destroyed.
+            # The executor lets go of the nodes' entities before they are destroyed.
             if executor is not None:
                 executor.shutdown(timeout_sec=1.0)
-            node.destroy_node()
+            for node in nodes:
+                node.destroy_node()
         try_shutdown()
         # A repeated SIGINT/SIGTERM during interpreter teardown must not turn exit 0 into -2:
         # Python resets its own handlers to the default at finalisation, but keeps SIG_IGN.

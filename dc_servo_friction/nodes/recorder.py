@@ -59,9 +59,10 @@ from dc_servo_friction.bag.recording import BagRecorder
 from dc_servo_friction.contract import EPOCH_TOPIC, JOINT_STATE, TOPICS, message_class, topic_path
 from dc_servo_friction.core.schema import ConfigError, Value, group_values
 from dc_servo_friction.nodes.base import ServoNode
+from dc_servo_friction.nodes.host import BATCH, Steps
 from dc_servo_friction.nodes.messages import data_qos, epoch_qos
 from dc_servo_friction.nodes.parameters import plain
-from dc_servo_friction.nodes.process import StopFlag, run_node, spin_batch
+from dc_servo_friction.nodes.process import StopFlag, run_node
 
 #: Bytes of a serialized stamped message holding its header stamp (after the CDR encapsulation header).
 _STAMP_BYTES = slice(4, 12)
@@ -274,12 +275,12 @@ class RecorderNode(ServoNode):
             "max_flush_ms": f"{s.max_flush_s * 1e3:.2f}",
         }
 
-    def loop(self, executor: Any, stop: StopFlag) -> int:
+    def steps(self, stop: StopFlag) -> Steps:
         """Spin until SIGINT/SIGTERM or a write error; then close the bag. Exit 0, or 1 on an error."""
         code = 0
         try:
             while not stop:
-                spin_batch(executor, 0.05)  # every message of 50 ms in one call
+                yield BATCH, 0.05  # every message of 50 ms in one call
                 if self.rec.failed.is_set():
                     code = 1
                     break

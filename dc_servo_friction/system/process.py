@@ -22,7 +22,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import IO, Any
 
-from dc_servo_friction.contract import IN_TIME_LINE, TIMING_JSON, timing_report_in
+from dc_servo_friction.contract import IN_TIME_LINE, TIMING_JSON, timing_reports_in
 from dc_servo_friction.rosenv import SUPERVISOR_ENV
 
 #: Exit code :meth:`NodeProcess.stop` reports for a process it had to SIGKILL after its timeout.
@@ -39,7 +39,8 @@ class NodeProcess:
     """One node process whose output goes to a log file (stderr merged into it unless ``err_log``).
 
     Attributes:
-        name: The node's name (its executable).
+        name: The process's name: its node's (its executable), or ``servo`` for the container.
+        nodes: The nodes it hosts.
         proc: The process.
         log_path: The log of its stdout (and stderr when merged).
         err_path: The log of its stderr, or None when merged into :attr:`log_path`.
@@ -53,6 +54,7 @@ class NodeProcess:
         log: Path,
         err_log: Path | None = None,
         echo: bool = False,
+        nodes: Sequence[str] = (),
     ) -> None:
         """Start ``cmd`` with ``env`` in a process group of its own (its output copied to stderr too if ``echo``).
 
@@ -61,6 +63,7 @@ class NodeProcess:
         that a thread copies line by line into the log and, prefixed by ``name``, to stderr.
         """
         self.name = name
+        self.nodes: tuple[str, ...] = tuple(nodes) or (name,)
         self.log_path = log
         self.err_path = err_log
         self._reader: threading.Thread | None = None
@@ -193,13 +196,13 @@ class NodeProcess:
         lines = [ln for ln in lines if not ln.startswith((PROGRESS, IN_TIME_LINE, TIMING_JSON))]
         return "\n".join(lines[-n:])
 
-    def timing_report(self) -> dict[str, Any]:
-        """The timing report the node printed at shutdown (its TIMING_JSON line).
+    def timing_report(self, node: str | None = None) -> dict[str, Any]:
+        """The timing report node ``node`` (default: this process's first node) printed at shutdown.
 
         Raises:
             AssertionError: No such line in its output (with the end of both logs).
         """
-        report = timing_report_in(self.stdout)
+        report = timing_reports_in(self.stdout).get(node or self.nodes[0])
         if report is not None:
             return report
         msg = f"{self.name}: no {TIMING_JSON.strip()} in stdout:\n{self.stdout[-2000:]}\n{self.stderr[-2000:]}"

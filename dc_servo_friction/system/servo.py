@@ -13,6 +13,10 @@ one at a time, the recorder last (:mod:`dc_servo_friction.system.stop`), so the 
 
 A subset of the nodes runs the same way (``nodes=["drive", "controller"]``); the topics of the
 missing nodes can then be recorded or published by a :meth:`ServoSystem.probe`.
+
+``layout="composed"`` hosts the loop nodes of the plan in one process, the container ``servo``
+(:mod:`dc_servo_friction.nodes.servo`), and the recorder in its own; :attr:`ServoSystem.processes`
+is then keyed by process (``servo``, ``recorder``), and :attr:`ServoSystem.codes` still by node.
 """
 
 from __future__ import annotations
@@ -23,11 +27,19 @@ from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from types import TracebackType
 
+from dc_servo_friction.core.names import COMPOSABLE_NODES, CONTAINER_NAME, LAYOUTS
 from dc_servo_friction.core.params import Config
 from dc_servo_friction.core.reference import duration_s
 from dc_servo_friction.core.schema import Value
 from dc_servo_friction.rosenv import private_domain_id, ros_env
-from dc_servo_friction.system.plan import RECORDER_GRACE_S, STOP_GRACE_S, NodePlan, plan_nodes, stop_rank
+from dc_servo_friction.system.plan import (
+    RECORDER_GRACE_S,
+    STOP_GRACE_S,
+    NodePlan,
+    node_command,
+    plan_nodes,
+    stop_rank,
+)
 from dc_servo_friction.system.probe import Probe
 from dc_servo_friction.system.process import NodeProcess
 from dc_servo_friction.system.stop import stop_in_order
@@ -70,10 +82,11 @@ class ServoSystem:
         echo: Also copy every node's output to stderr, prefixed by its name.
         env: Base environment of the nodes (default: ``os.environ``). Its
             ``ROS_AUTOMATIC_DISCOVERY_RANGE`` is kept if set, else it is ``LOCALHOST``.
+        layout: ``processes`` (one process per node) or ``composed`` (the loop nodes in one process).
 
     Raises:
         ConfigError: ``values`` are not valid (:class:`~dc_servo_friction.core.params.Config`).
-        ValueError: Unknown nodes, timing mode or storage.
+        ValueError: Unknown nodes, timing mode, storage or layout.
         FileExistsError: ``out`` already holds a bag.
     """
 
@@ -91,8 +104,13 @@ class ServoSystem:
         node_args: Mapping[str, Sequence[str]] | None = None,
         echo: bool = False,
         env: Mapping[str, str] | None = None,
+        layout: str = "processes",
     ) -> None:
         """Plan the run (nothing starts before :meth:`start`)."""
+        if layout not in LAYOUTS:
+            msg = f"layout {layout!r}: expected one of {', '.join(LAYOUTS)}"
+            raise ValueError(msg)
+        self.layout = layout
         self.out = Path(out)
         if (self.out / "bag").exists():
             msg = f"{self.out / 'bag'}: a bag already exists there: choose another run directory"
@@ -136,13 +154,31 @@ class ServoSystem:
         (self.out / "logs").mkdir(parents=True, exist_ok=True)
         params = self.plan.write(self.out / "params.yaml")
         try:
-            for n in self.plan.nodes:
-                cmd = self.plan.command(n, params, self.node_args.get(n, ()))
-                self.processes[n] = NodeProcess(n, cmd, self.env, self.out / "logs" / f"{n}.log", echo=self.echo)
+            for name, hosted in self.process_plan():
+                extra = [a for n in hosted for a in self.node_args.get(n, ())]
+                if name == CONTAINER_NAME:
+                    cmd = [*node_command(name), "--nodes", ",".join(hosted), "--ros-args", "--params-file"]
+                    cmd += [str(params), *extra]
+                else:
+                    cmd = self.plan.command(name, params, extra)
+                log = self.out / "logs" / f"{name}.log"
+                self.processes[name] = NodeProcess(name, cmd, self.env, log, echo=self.echo, nodes=hosted)
         except BaseException:
             self.stop(failed=True)
             raise
         return self
+
+    def process_plan(self) -> list[tuple[str, tuple[str, ...]]]:
+        """(process name, its nodes) in spawn order: one per node, or the container and the recorder."""
+        if self.layout == "processes":
+            return [(n, (n,)) for n in self.plan.nodes]
+        hosted = tuple(n for n in COMPOSABLE_NODES if n in self.plan.nodes)
+        out: list[tuple[str, tuple[str, ...]]] = [("recorder", ("recorder",))] if "recorder" in self.plan.nodes else []
+        return [*out, (CONTAINER_NAME, hosted)] if hosted else out
+
+    def process_of(self, node: str) -> NodeProcess | None:
+        """The process that hosts ``node`` (None: not started, or not planned)."""
+        return next((p for p in self.processes.values() if node in p.nodes), None)
 
     def __enter__(self) -> ServoSystem:
         """Start the system (:meth:`start`)."""
@@ -164,15 +200,15 @@ class ServoSystem:
     @property
     def reference_done(self) -> bool:
         """True once the reference node has exited 0 after its last sample."""
-        ref = self.processes.get("reference")
+        ref = self.process_of("reference")
         return ref is not None and ref.poll() == 0
 
     def failures(self) -> list[tuple[str, int]]:
-        """(node, exit code) of every node that has exited, except the reference with 0."""
+        """(process, exit code) of every process that has exited, except the reference's with 0."""
         out = []
         for n, p in self.processes.items():
             rc = p.poll()
-            if rc is not None and not (n == "reference" and rc == 0):
+            if rc is not None and not ("reference" in p.nodes and rc == 0):
                 out.append((n, rc))
         return out
 
@@ -201,7 +237,9 @@ class ServoSystem:
             self._check()
             if time.monotonic() > end:
                 missing = sorted(wanted - set(probe.node.get_node_names()))
-                raise NodeError(missing[0], None, self.processes[missing[0]].tail(), f"not ready after {timeout:g} s")
+                host = self.process_of(missing[0])
+                tail = "" if host is None else host.tail()
+                raise NodeError(missing[0], None, tail, f"not ready after {timeout:g} s")
             self._pause()
 
     def wait_done(self, timeout: float | None = None) -> float:
@@ -212,7 +250,8 @@ class ServoSystem:
                 done within ``timeout`` s (default :meth:`default_timeout_s`).
             ValueError: The plan has no reference node.
         """
-        if "reference" not in self.processes:
+        ref = self.process_of("reference")
+        if ref is None:
             msg = "wait_done: the reference node is not part of this system"
             raise ValueError(msg)
         limit = self.default_timeout_s() if timeout is None else timeout
@@ -220,7 +259,6 @@ class ServoSystem:
         while not self.reference_done:
             self._check()
             if time.monotonic() - start > limit:
-                ref = self.processes["reference"]
                 raise NodeError("reference", None, ref.tail(), f"not done after {limit:g} s")
             self._pause()
         return time.monotonic() - start
@@ -235,7 +273,7 @@ class ServoSystem:
         """
         if not self._stopped:
             self._stopped = True
-            ordered = sorted(self.processes.values(), key=lambda p: stop_rank(p.name))
+            ordered = sorted(self.processes.values(), key=lambda p: min(stop_rank(n) for n in p.nodes))
             if failed:
                 stop_in_order(ordered, grace_s=1.0 if grace_s is None else grace_s, term_s=0.5)
             else:
@@ -251,5 +289,10 @@ class ServoSystem:
 
     @property
     def codes(self) -> dict[str, int | None]:
-        """Node -> exit code (None while it runs), in spawn order."""
-        return {n: p.returncode for n, p in self.processes.items()}
+        """Node -> exit code of its process (None while it runs), in spawn order."""
+        out: dict[str, int | None] = {}
+        for n in self.plan.nodes:
+            p = self.process_of(n)
+            if p is not None:
+                out[n] = p.returncode
+        return out

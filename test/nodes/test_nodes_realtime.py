@@ -2,10 +2,11 @@
 
 * A 2 s real-time run (250 Hz, see RATE_HZ) delivers every sample on every topic. Tolerance: the drive may
   skip whole periods when the machine deschedules it for more than a period (each one is counted in its
-  skipped_periods); every sample it published is answered, and the reference and the model publish every
-  sample regardless (they catch up). So: reference and model/state have all n samples, drive/state has at
-  least n minus the drive's skipped periods, and at least 80 % of n (a bound that only a heavily overloaded
-  machine misses).
+  skipped_periods); it publishes their samples late, unless the stall was longer than
+  nodes.drive.LATE_PUBLISH_MAX periods (unpublished_periods); every sample it published is answered, and the
+  reference and the model publish every sample regardless (they catch up). So: reference and model/state
+  have all n samples, drive/state has at least n minus the drive's unpublished periods, and at least 80 %
+  of n (a bound that only a heavily overloaded machine misses).
 * A second publisher on drive/command is detected (ERROR diagnostics, safe state by default); NaN, wrong
   joint name, wrong length and future stamps on drive/command are dropped and counted.
 * SIGKILL of the controller: the drive applies 0 V (safe state) within timing.command_timeout.
@@ -193,8 +194,9 @@ def test_a_realtime_run_delivers_every_sample_on_every_topic(tmp_path: Path) -> 
         assert ks["model/command"] == list(range(n))
         got = len(ks["drive/state"])
         probe.wait_for(lambda: bool(probe.diagnostics_of("drive")), 5.0, "drive diagnostics")
-        skipped = int(probe.diagnostics_of("drive")[-1]["skipped_periods"])
-        assert got >= n - skipped, f"{got} of {n} drive samples, {skipped} periods skipped"
+        last = probe.diagnostics_of("drive")[-1]
+        skipped, unpublished = int(last["skipped_periods"]), int(last["unpublished_periods"])
+        assert got >= n - unpublished, f"{got} of {n} drive samples, {skipped} periods skipped, {unpublished} unpublished"
         assert got >= 0.8 * n, f"{got} of {n} drive samples ({skipped} skipped: machine overloaded?)"
         assert ks["drive/friction"] == ks["drive/state"]
         answered = len(ks["drive/command"])

@@ -29,14 +29,14 @@ import pytest
 import dc_servo_friction
 from dc_servo_friction.cli.main import SUBCOMMANDS
 from dc_servo_friction.core import names
-from dc_servo_friction.core.names import CLI_NAME, NODE_NAMES
+from dc_servo_friction.core.names import CLI_NAME, CONTAINER_NAME, NODE_NAMES
 from dc_servo_friction.core.schema import SCHEMA
 from dc_servo_friction.rosenv import ros_env
 
 REPO = Path(__file__).resolve().parents[2]
 PACKAGE = "dc_servo_friction"
 #: The executables we ship: one per node, and the user-facing CLI.
-EXECUTABLES = (*NODE_NAMES, CLI_NAME)
+EXECUTABLES = (*NODE_NAMES, CONTAINER_NAME, CLI_NAME)
 #: exec_depends package.xml must declare: what the nodes import at run time.
 EXEC_DEPENDS = {"rclpy", "std_msgs", "sensor_msgs", "diagnostic_msgs", "rosgraph_msgs"}
 EXEC_DEPENDS |= {"python3-numpy", "python3-scipy", "launch", "launch_ros", "ament_index_python"}
@@ -111,7 +111,7 @@ def test_setup_py_can_run_names_py_as_a_file_because_it_imports_nothing() -> Non
     imports = [ast.unparse(n) for n in ast.walk(tree) if isinstance(n, ast.Import | ast.ImportFrom)]
     assert imports == ["from __future__ import annotations"], imports
     ran = runpy.run_path(names.__file__)
-    assert (ran["NODE_NAMES"], ran["CLI_NAME"]) == (NODE_NAMES, CLI_NAME)
+    assert (ran["NODE_NAMES"], ran["CONTAINER_NAME"], ran["CLI_NAME"]) == (NODE_NAMES, CONTAINER_NAME, CLI_NAME)
 
 
 def test_there_is_one_launcher_per_executable() -> None:
