@@ -58,6 +58,9 @@ TIMING_JSON = "TIMING_JSON "
 IN_TIME_LINE = "in_time "
 #: Start of the drive's log message once its loop starts (after all its peers are matched).
 DRIVE_STARTED = "peers up: starting"
+#: Diagnostics and timing-report key of a node hosted with others (composition): the nodes of its process,
+#: space-separated. Its CPU figures (``cpu_us_per_sample``, ``cpu_cores``, ``cpu_s``) are that process's.
+PROCESS_NODES_KEY = "process_nodes"
 
 
 def timing_report_line(report: dict[str, Any]) -> str:

@@ -8,6 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from dc_servo_friction.bag.run_data import RunData
+from dc_servo_friction.contract import PROCESS_NODES_KEY
 
 
 @dataclass(frozen=True)
@@ -70,3 +71,26 @@ def node_medians(run: RunData, key: str) -> dict[str, float]:
         if value is not None:
             series.setdefault(d.name, []).append(value)
     return {node: float(np.median(values)) for node, values in sorted(series.items())}
+
+
+def process_nodes(run: RunData) -> dict[str, str]:
+    """Per node (status name) hosted with others, the nodes of its process (its last ``process_nodes`` value)."""
+    out: dict[str, str] = {}
+    for d in run.diagnostics:
+        nodes = d.values.get(PROCESS_NODES_KEY)
+        if nodes:
+            out[d.name] = nodes
+    return dict(sorted(out.items()))
+
+
+def cpu_by_process(cpu: dict[str, float], shared: dict[str, str]) -> list[tuple[str, float]]:
+    """(label, CPU per sample [us]) once per process: a composed process's nodes joined by ``+``, one figure.
+
+    ``cpu`` is :func:`node_medians` of ``cpu_us_per_sample`` (every hosted node reports its process's CPU),
+    ``shared`` is :func:`process_nodes`; the figure of a composed process is the median over its nodes.
+    """
+    groups: dict[str, list[float]] = {}
+    for node, us in cpu.items():
+        label = "+".join(shared[node].split()) if node in shared else node.lstrip("/")
+        groups.setdefault(label, []).append(us)
+    return [(label, float(np.median(values))) for label, values in groups.items()]

@@ -25,10 +25,12 @@ import numpy as np
 
 from dc_servo_friction.analysis.diagnostics import (
     KeyStats,
+    cpu_by_process,
     diagnostics_summary,
     drive_median,
     drive_values,
     node_medians,
+    process_nodes,
 )
 from dc_servo_friction.analysis.metrics import CHATTER_LIMIT_V, CHATTER_STEP_V, Metrics, compute, ratio_vs_none
 from dc_servo_friction.bag.align import read_bag
@@ -63,6 +65,8 @@ class LoopStats:
         skipped_periods: Periods the real-time drive skipped to stay aligned (its last status; -1 without).
         cpu_us_per_sample: Per node (status name), its process's CPU time per sample [us]: the median
             over its diagnostics windows (each window's CPU time over the samples it handled).
+        process_nodes: Per node hosted with others (composed), the nodes of its process, space-separated:
+            their ``cpu_us_per_sample`` is that one process's.
         diagnostics: Per node (status name), numeric key -> :class:`KeyStats`.
         diagnostics_messages: Number of diagnostics statuses in the bag.
         worst_level: Highest diagnostics level seen (0 OK, 1 WARN, 2 ERROR, 3 STALE; -1 none).
@@ -82,6 +86,7 @@ class LoopStats:
     in_time_fraction: float = math.nan
     skipped_periods: int = -1
     cpu_us_per_sample: dict[str, float] = field(default_factory=dict)
+    process_nodes: dict[str, str] = field(default_factory=dict)
     diagnostics: dict[str, dict[str, KeyStats]] = field(default_factory=dict)
     diagnostics_messages: int = 0
     worst_level: int = -1
@@ -189,6 +194,7 @@ def loop_statistics(run: RunData, nominal_rate_hz: float) -> LoopStats | None:
         in_time_fraction=in_time_fraction({k: v.last for k, v in drive.items()}),
         skipped_periods=int(drive["skipped_periods"].last) if "skipped_periods" in drive else -1,
         cpu_us_per_sample=node_medians(run, "cpu_us_per_sample"),
+        process_nodes=process_nodes(run),
         diagnostics=diagnostics,
         diagnostics_messages=len(run.diagnostics),
         worst_level=max(levels) if levels else -1,
@@ -376,9 +382,11 @@ def format_bag(r: BagReport) -> str:
                 f"to the previous sample; {loop.skipped_periods} periods skipped"
             )
             if loop.in_time_fraction < IN_TIME_OK:
-                lines.append(f"  remedy           the loop missed deadlines: try {', or '.join(REMEDIES)}")
+                advice = [r for r in REMEDIES if not (loop.process_nodes and "composed" in r)]
+                lines.append(f"  remedy           the loop missed deadlines: try {', or '.join(advice)}")
         if loop.cpu_us_per_sample:
-            per = ", ".join(f"{node.lstrip('/')} {us:.0f}" for node, us in loop.cpu_us_per_sample.items())
+            groups = cpu_by_process(loop.cpu_us_per_sample, loop.process_nodes)
+            per = ", ".join(f"{label} {us:.0f}" for label, us in groups)
             lines.append(f"  CPU per sample   {per} us (process CPU, median of the diagnostics windows)")
         if loop.diagnostics:
             lines.append(f"  diagnostics      {loop.diagnostics_messages} statuses, worst level {loop.worst_level}")

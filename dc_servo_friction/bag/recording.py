@@ -80,9 +80,9 @@ class RecorderStats:
         max_flush_s: Longest flush [s].
         lost: Samples missing per topic: gaps in the sample stamps (k dt) of the stamped contract
             topics. A gap is a period the publisher skipped (a real-time drive descheduled for more
-            than a period; it counts those as ``skipped_periods``, and publishes them late unless the stall was long) or a message lost in transport (a
-            reliable keep-last history overwrites what a slow reader has not taken). Either way the
-            bag does not have it, and it is counted rather than silently absent.
+            than nodes.drive.LATE_PUBLISH_MAX periods: ``unpublished_periods``) or a message lost in
+            transport (a reliable keep-last history overwrites what a slow reader has not taken).
+            Either way the bag does not have it, and it is counted rather than silently absent.
     """
 
     received: dict[str, int] = field(default_factory=dict)

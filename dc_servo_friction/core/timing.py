@@ -118,15 +118,18 @@ IN_TIME_OK = 0.99
 IN_TIME_WARN = 0.90
 #: What a user can do when the real-time loop misses its deadlines, best first (the first: real-time priority).
 REMEDIES = (
+    "the composed layout (dc-servo run --layout composed, or ros2 run dc_servo_friction servo)",
     "real-time priority (dc-servo run --rt-priority 20, or timing.rt_priority; needs CAP_SYS_NICE)",
     "lock-step (--timing lockstep)",
     "a lower rate (--set control.rate_hz=500)",
 )
 
 
-def remedies(rt_priority: int) -> tuple[str, ...]:
-    """:data:`REMEDIES` for a node running at ``rt_priority`` (0: ordinary scheduling; else without the first)."""
-    return REMEDIES[1:] if rt_priority > 0 else REMEDIES
+def remedies(rt_priority: int, composed: bool = False) -> tuple[str, ...]:
+    """:data:`REMEDIES` for a drive at ``rt_priority`` (0: ordinary scheduling), ``composed`` or not: those it lacks."""
+    return tuple(
+        r for r in REMEDIES if not (composed and "composed" in r) and not (rt_priority > 0 and "priority" in r)
+    )
 
 
 class InTimeWindow:

@@ -27,6 +27,7 @@ from dc_servo_friction.contract import (
     DRIVE_STATE_LONGEST,
     EPOCH_TOPIC,
     JOINT_STATE_FIELDS,
+    PROCESS_NODES_KEY,
     sample_time_ns,
     timing_report_line,
     topic_path,
@@ -98,6 +99,8 @@ class ServoNode(Node):
         self.counters: dict[str, int] = {}
         self.stats: dict[str, Stats] = {}
         self.samples = 0  # samples handled (achieved rate)
+        #: The nodes of this node's process (set by nodes.process.run_nodes): more than one when composed.
+        self.process_nodes: tuple[str, ...] = (name,)
         self._data_publishers: list[tuple[str, Any]] = []
         self._diag_pub = self.create_publisher(DiagnosticArray, topic_path("diagnostics"), 10)
         self._diag_last_ns = time.monotonic_ns()
@@ -352,6 +355,8 @@ class ServoNode(Node):
         kv: dict[str, str] = {"achieved_rate_hz": f"{rate:.1f}", "samples": str(self.samples)}
         kv["cpu_cores"] = f"{cpu / span:.3f}" if span > 0 else "nan"
         kv["cpu_us_per_sample"] = f"{cpu / n * 1e6:.1f}" if n > 0 else "nan"
+        if len(self.process_nodes) > 1:  # the CPU figures are the whole process's, shared by these nodes
+            kv[PROCESS_NODES_KEY] = " ".join(self.process_nodes)
         for name, s in self.stats.items():
             w = s.window()
             for q in ("p50", "p99", "max"):
@@ -376,6 +381,8 @@ class ServoNode(Node):
         cpu = (time.process_time_ns() - self._cpu_started_ns) / NS_PER_S
         out["cpu_s"] = round(cpu, 3)
         out["cpu_us_per_sample"] = round(cpu / self.samples * 1e6, 1) if self.samples else None
+        if len(self.process_nodes) > 1:
+            out[PROCESS_NODES_KEY] = " ".join(self.process_nodes)
         for name, s in self.stats.items():
             out[name + "_s"] = {k: (v if k == "n" else float(f"{v:.3e}")) for k, v in s.run().items()}
         out["rejected"] = dict(self.rejected)

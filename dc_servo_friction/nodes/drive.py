@@ -25,9 +25,9 @@ core.timing.CommandLatch). ``drive/friction`` carries the mean friction torque o
   sleeping, so a command that arrives just before the deadline is still taken. A whole missed
   period is skipped (the plant still integrates it with the held command, so sample time stays
   wall time) and counted; its samples are published late, right away, up to :data:`LATE_PUBLISH_MAX`
-  of them (the bag keeps every sample), and a longer stall's are not (``unpublished_periods``). A command answering an older sample than k-1 is a deadline miss (held);
-  one older than ``timing.command_timeout`` gives 0 V and the status "SAFE STATE" until fresh
-  commands return.
+  of them (the bag keeps every sample), and a longer stall's are not (``unpublished_periods``). A
+  command answering an older sample than k-1 is a deadline miss (held); one older than
+  ``timing.command_timeout`` gives 0 V and the status "SAFE STATE" until fresh commands return.
 * A second source on ``drive/command`` is caught at every tick: by the number of matched
   publishers (read every tick, a few microseconds), and per sample by a second answer for a sample
   (duplicate) or one for an older sample (past), which only another publisher sends
@@ -346,6 +346,8 @@ class DriveNode(ServoNode):
 
     def steps(self, stop: StopFlag) -> Steps:
         """Wait for the peers, then run the selected timing mode until stopped (1: peers never came)."""
+        composed = len(self.process_nodes) > 1
+        self.in_time = InTimeWindow(round(1.0 / self.dt_s), remedies(self.timing.rt_priority, composed))
         if not (yield from self._wait_for_peers(stop)):
             return 0 if stop else 1
         self.started_ns = time.monotonic_ns()

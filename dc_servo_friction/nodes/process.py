@@ -208,6 +208,7 @@ def run_nodes(
         gc.freeze()
         for n in nodes:
             n.stop_flag = stop
+            n.process_nodes = tuple(m.get_name() for m in nodes)
         code = run_loops(executor, [n.steps(stop) for n in nodes])
         if any(n.twins.refusal is not None for n in nodes):
             code = EXIT_CONFIG

@@ -59,8 +59,11 @@ def test_the_window_keeps_the_last_n_ticks_and_says_each_level_change_once() -> 
 
 def test_a_node_with_real_time_priority_is_not_told_to_take_it() -> None:
     assert remedies(0) == REMEDIES
-    assert remedies(20) == REMEDIES[1:]
-    assert "priority" in REMEDIES[0]
+    assert "composed" in REMEDIES[0]
+    assert "priority" in REMEDIES[1]
+    assert remedies(20) == (REMEDIES[0], *REMEDIES[2:])
+    assert remedies(0, composed=True) == REMEDIES[1:]
+    assert remedies(20, composed=True) == REMEDIES[2:]
     assert not any("priority" in r for r in remedies(20))
     w = InTimeWindow(10, remedies(20))
     w.add(False)

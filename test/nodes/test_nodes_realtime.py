@@ -196,7 +196,7 @@ def test_a_realtime_run_delivers_every_sample_on_every_topic(tmp_path: Path) -> 
         probe.wait_for(lambda: bool(probe.diagnostics_of("drive")), 5.0, "drive diagnostics")
         last = probe.diagnostics_of("drive")[-1]
         skipped, unpublished = int(last["skipped_periods"]), int(last["unpublished_periods"])
-        assert got >= n - unpublished, f"{got} of {n} drive samples, {skipped} periods skipped, {unpublished} unpublished"
+        assert got >= n - unpublished, f"{got} of {n} drive samples, {skipped} skipped, {unpublished} unpublished"
         assert got >= 0.8 * n, f"{got} of {n} drive samples ({skipped} skipped: machine overloaded?)"
         assert ks["drive/friction"] == ks["drive/state"]
         answered = len(ks["drive/command"])

@@ -1,0 +1,131 @@
+"""The composed layout: the four loop nodes in one process (the container ``servo``), the recorder in its own.
+
+* ``dc-servo run --layout composed`` in lock-step equals the offline engine to 1e-9 rad, in both readings of
+  the compensation, with five nodes in the graph and two processes.
+* In real time every sample is in the bag, but those of a stall longer than nodes.drive.LATE_PUBLISH_MAX
+  periods (the drive counts them: unpublished_periods), and every hosted node reports, naming the nodes it
+  shares its process (and so its CPU figures) with.
+* By hand, as ``ros2 run dc_servo_friction servo`` and ``... recorder`` with the shipped params file, the
+  lock-step run equals offline too.
+* ``servo --nodes`` refuses the recorder, unknown and repeated names with one line and exit 2.
+"""
+
+from __future__ import annotations
+
+import subprocess
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("rclpy")
+
+from nodes_support import Cluster, no_traceback, ros_args, wait_until
+
+from dc_servo_friction.bag.align import read_bag
+from dc_servo_friction.contract import PROCESS_NODES_KEY, timing_reports_in
+from dc_servo_friction.core.engine import simulate
+from dc_servo_friction.core.names import COMPOSABLE_NODES, CONTAINER_NAME, NODE_NAMES
+from dc_servo_friction.core.params import Config
+from dc_servo_friction.core.schema import load_config_file
+from dc_servo_friction.nodes.servo import parse_nodes
+from dc_servo_friction.rosenv import private_domain_id as fresh_domain
+from dc_servo_friction.rosenv import ros_env
+from dc_servo_friction.system import ServoSystem
+from dc_servo_friction.system.plan import node_command
+
+SHIPPED = Path(__file__).resolve().parents[2] / "config" / "dc_servo.yaml"
+
+
+def _equals_offline(bag: Path, values: dict[str, object]) -> None:
+    expected = simulate(Config.from_values(values)).signals
+    run = read_bag(bag)
+    n = len(expected["theta"])
+    assert run.signals["theta"].size >= n
+    assert np.max(np.abs(run.signals["theta"][:n] - expected["theta"])) <= 1e-9
+    np.testing.assert_allclose(run.signals["voltage"][:n], expected["voltage"], rtol=0, atol=1e-9)
+
+
+@pytest.mark.parametrize("mode", ["inverse_model", "model_following"])
+def test_composed_lockstep_run_equals_offline(tmp_path: Path, mode: str) -> None:
+    values: dict[str, object] = {"reference.duration": 0.5, "compensation.mode": mode}
+    with ServoSystem(timing="lockstep", out=tmp_path, values=values, layout="composed") as system:
+        assert sorted(system.processes) == sorted(["recorder", CONTAINER_NAME])
+        assert system.processes[CONTAINER_NAME].nodes == COMPOSABLE_NODES
+        probe = system.probe(name="graph_probe")
+        wait_until(lambda: set(NODE_NAMES) <= set(probe.node.get_node_names()), 60.0, "five nodes in the graph")
+        system.wait_done()
+    assert system.codes == dict.fromkeys(system.plan.nodes, 0)
+    assert no_traceback(*(p.stdout for p in system.processes.values()))
+    assert system.bag is not None
+    _equals_offline(system.bag, {**values, "timing.mode": "lockstep"})
+
+
+def test_composed_realtime_run_keeps_every_sample_and_each_node_reports(tmp_path: Path) -> None:
+    values: dict[str, object] = {"reference.duration": 2.0, "control.rate_hz": 250.0}
+    with ServoSystem(timing="realtime", out=tmp_path, values=values, layout="composed") as system:
+        system.wait_done()
+    assert system.codes == dict.fromkeys(system.plan.nodes, 0)
+    host = system.processes[CONTAINER_NAME]
+    reports = timing_reports_in(host.stdout)
+    assert sorted(reports) == sorted(COMPOSABLE_NODES)
+    for name, report in reports.items():
+        assert report[PROCESS_NODES_KEY] == " ".join(COMPOSABLE_NODES), name
+        assert report["samples"] > 0, name
+    unpublished = reports["drive"]["counters"]["unpublished_periods"]
+    assert system.bag is not None
+    run = read_bag(system.bag)
+    n = 2 * 250 + 1
+    stamps = np.round(run.signals["t"] * 250.0).astype(int)
+    got = np.unique(stamps[(stamps >= 0) & (stamps < n)])
+    assert got.size >= n - unpublished, f"{got.size} of {n} drive samples in the bag, {unpublished} unpublished"
+    rms = float(np.sqrt(np.nanmean(run.signals["error"][:n] ** 2)))
+    offline = simulate(Config.from_values({**values, "timing.mode": "realtime"})).signals["error"]
+    expected = float(np.sqrt(np.mean(offline**2)))
+    assert rms <= 1.2 * expected, f"tracking RMS {rms:.3g} rad, {expected:.3g} offline: the loop does not control"
+
+
+def test_servo_and_recorder_started_by_hand_from_the_shipped_file_equal_offline(tmp_path: Path) -> None:
+    overrides: dict[str, object] = {"timing.mode": "lockstep", "reference.duration": 0.3}
+    cluster = Cluster(fresh_domain(), tmp_path)
+    bag = tmp_path / "bag"
+    shipped = ["--params-file", str(SHIPPED)]
+    try:
+        cluster.start(CONTAINER_NAME, {}, extra=[*shipped, *ros_args(overrides)[1:]])
+        time.sleep(1.5)  # by hand: seconds between the starts
+        cluster.start("recorder", {}, extra=[*shipped, *ros_args({**overrides, "recorder.output": str(bag)})[1:]])
+        host = cluster.procs[0]
+        wait_until(lambda: host.poll() is not None, 180.0, "the container to end with the reference's last sample")
+        assert host.returncode == 0, host.stderr[-3000:]
+    finally:
+        codes = cluster.stop_all()
+    assert all(rc == 0 for rc in codes.values()), codes
+    assert no_traceback(*(p.stderr for p in cluster.procs))
+    _equals_offline(bag, {**load_config_file(SHIPPED), **overrides})
+
+
+@pytest.mark.parametrize(
+    ("nodes", "said"),
+    [
+        ("drive,recorder", "recorder is not hosted"),
+        ("drive,motor", "unknown motor"),
+        ("drive,drive", "a node named twice"),
+        ("", "none given"),
+    ],
+)
+def test_servo_refuses_nodes_it_cannot_host_with_one_line(nodes: str, said: str) -> None:
+    with pytest.raises(ValueError, match=said):
+        parse_nodes(nodes)
+    env = ros_env(domain_id=fresh_domain(), force_localhost=True)
+    cmd = [*node_command(CONTAINER_NAME), "--nodes", nodes, "--ros-args", "-p", "timing.mode:=lockstep"]
+    done = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=60, check=False)
+    assert done.returncode == 2, done.stderr
+    assert done.stderr.strip().startswith(f"{CONTAINER_NAME}: error: --nodes"), done.stderr
+    assert said in done.stderr
+    assert len(done.stderr.strip().splitlines()) == 1, done.stderr
+
+
+def test_servo_hosts_nodes_in_its_own_order_whatever_the_order_given() -> None:
+    assert parse_nodes("reference, drive,model") == ("drive", "model", "reference")
+    assert parse_nodes("controller,drive,model,reference") == COMPOSABLE_NODES
