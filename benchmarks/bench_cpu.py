@@ -4,8 +4,8 @@
     .venv/bin/python benchmarks/bench_cpu.py --runs 1 --duration 5 --label "before" --pythonpath DIR
     .venv/bin/python benchmarks/bench_cpu.py --table out/a.json out/b.json   # one table of saved results
 
-Each run is ``dc-servo run --timing realtime --duration D --rt-priority P`` (recorder on) in a domain of
-its own with ros_env(force_localhost=True); then ``dc-servo analyze --json`` reads its bag. Every node
+Each run is ``dc-servo run --layout processes --timing realtime --duration D --rt-priority P`` (recorder
+on) in a domain of its own with ros_env(force_localhost=True); then ``dc-servo analyze --json`` reads its bag. Every node
 publishes its process's CPU time per sample of each diagnostics window (``cpu_us_per_sample``, from
 ``time.process_time_ns``: the node's Python and its middleware threads); analyze takes each node's
 median over its windows (``loop.cpu_us_per_sample``). The recorder's samples are the messages it
@@ -42,7 +42,8 @@ def one_run(args: argparse.Namespace, out: Path) -> dict[str, Any]:
     if args.pythonpath:
         env["PYTHONPATH"] = os.pathsep.join([str(args.pythonpath), *filter(None, [env.get("PYTHONPATH")])])
     cli = [sys.executable, "-m", "dc_servo_friction.cli.main"]
-    run = [*cli, "run", "--timing", "realtime", "--duration", f"{args.duration:g}", "--out", str(out), "--quiet"]
+    run = [*cli, "run", "--layout", "processes", "--timing", "realtime", "--duration", f"{args.duration:g}"]
+    run += ["--out", str(out), "--quiet"]
     run += ["--rt-priority", str(args.rt_priority), "--set", f"control.rate_hz={args.rate:g}"]
     done = subprocess.run(run, env=env, capture_output=True, text=True, timeout=300, check=False)
     if done.returncode != 0:

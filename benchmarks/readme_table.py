@@ -187,6 +187,66 @@ def claims_table() -> str | None:
     return "\n".join(lines)
 
 
+#: bench_layout.py's rows with a target: (label start, target text, test of the row and the baselines).
+LAYOUT_TARGETS: tuple[tuple[str, str, Callable[[dict[str, Any], dict[str, Any]], bool]], ...] = (
+    (
+        "composed, default scheduling, 1 kHz, a CPU hog",
+        "≥ 97 % in time",
+        lambda r, _b: r["in_time_fraction"] >= 0.97,
+    ),
+    (
+        "composed, default scheduling, 1 kHz",
+        "≥ 99 % in time, 0 missing, p99 ≤ 0.7 ms",
+        lambda r, _b: r["in_time_fraction"] >= 0.99 and r["missing_samples"] == 0 and r["latency_p99_ms"] <= 0.7,
+    ),
+    (
+        "processes, SCHED_FIFO",
+        "≥ the two-process ping-pong under SCHED_FIFO",
+        lambda r, b: r["in_time_fraction"] >= b.get("fifo", 1.0),
+    ),
+    (
+        "composed, lock-step",
+        "≥ 2000 / s, 0 missing",
+        lambda r, _b: r["periods_per_s"] >= 2000 and not r["missing_samples"],
+    ),
+    (
+        "processes, lock-step",
+        "≥ 1200 / s, 0 missing",
+        lambda r, _b: r["periods_per_s"] >= 1200 and not r["missing_samples"],
+    ),
+)
+
+
+def _layout_rows() -> list[str]:
+    """The rows of bench_layout.py (one run, the baselines beside them), or none without its JSON."""
+    data = _load("bench-layout.json")
+    if not data:
+        return []
+    results = data["results"]
+    fifo: dict[str, Any] = next(
+        (r for r in results if r["label"].startswith("ping-pong, two processes, SCHED_FIFO")), {}
+    )
+    base = {"fifo": fifo["in_time_fraction"]} if "in_time_fraction" in fifo else {}
+    lines = []
+    for r in results:
+        if "error" in r:
+            lines.append(f"| {r['label']} (bench_layout.py) | failed | | |")
+            continue
+        target = next(((t, ok) for start, t, ok in LAYOUT_TARGETS if r["label"].startswith(start)), None)
+        if "lock-step" in r["label"]:
+            got = f"{r['periods_per_s']:.0f} periods / s, {r['missing_samples']} samples missing"
+        elif "missed" in r:
+            got = f"{100 * r['in_time_fraction']:.1f} % in time, round trip p99 {r['rtt_p99_ms']:.2f} ms"
+        else:
+            got = (
+                f"{100 * r['in_time_fraction']:.1f} % in time, latency p99 {r['latency_p99_ms']:.2f} ms, "
+                f"{r['missing_samples']} samples missing"
+            )
+        verdict = "" if target is None else _verdict(target[1](r, base))
+        lines.append(f"| {r['label']} (bench_layout.py) | {got} | {'' if target is None else target[0]} | {verdict} |")
+    return lines
+
+
 def performance_table() -> str | None:
     """The timing figures of the ROS system and the offline engine, or None without any JSON file."""
     lines = ["| what | measured (median) | target | |", "|---|---|---|---|"]
@@ -199,24 +259,25 @@ def performance_table() -> str | None:
             f"{s['rtf_none']:.0f}× / {s['rtf_inverse_model']:.0f}× | ≥ 1000× | {_verdict(ok)} |"
         )
         lines.append(f"| one drive period (10 LuGre sub-steps) | {s['drive_period_us']:.1f} µs | | |")
+    lines += _layout_rows()
     ls = _runs("bench-ros-SCHED_FI-", "lockstep")
-    if ls:
+    if ls and not _load("bench-layout.json"):
         rate = _med([r["lockstep_periods_per_wall_s"] for r in ls])
         got = _med([r["recorder"]["drive_state_received_pct"] for r in ls if r.get("recorder")])
         lines.append(
             f"| lock-step, five processes, ordinary scheduling (x{len(ls)}) | {rate:.0f} periods / s, recorder got "
             f"{got:.1f} % of the samples | ≥ 1000 / s | {_verdict(rate >= 1000)} |"
         )
-    fifo = _runs("bench-ros-SCHED_FI-", "realtime")
+    fifo = _runs("bench-ros-SCHED_FI-", "realtime") if not _load("bench-layout.json") else []
     prio = _load("bench-ros-SCHED_FI-0.json")
     prio_s = f"{prio['rt_priority']}, recorder {prio['rt_priority'] - 1}" if prio else "P, recorder P - 1"
     if fifo:
         lines.append(_realtime_row(f"real time 1 kHz, drive + controller SCHED_FIFO {prio_s}", fifo))
     default = _runs("bench-ros-default_-", "realtime")
-    if default:
+    if default and not _load("bench-layout.json"):
         lines.append(_realtime_row("real time 1 kHz, default scheduling", default))
     hog = _runs("bench-ros-hog", "realtime")
-    if hog:
+    if hog and not _load("bench-layout.json"):
         lines.append(_realtime_row("real time 1 kHz, SCHED_FIFO, plus a CPU hog", hog))
     for order, label in (
         ("sequential", "shutdown: SIGINT one at a time, as `dc-servo run`"),

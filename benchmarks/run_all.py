@@ -271,6 +271,23 @@ def cpu_section(python: str) -> str:
     return CPU_INTRO + "`benchmarks/bench_cpu.py --rate R` (3 runs of 10 s, medians) [us]:\n\n" + out
 
 
+#: The text above section 13's table.
+LAYOUT_INTRO = (
+    "## 13. Composed and processes, beside the bare ping-pong baselines\n\n"
+    "One run per row, one after the other in one `make bench` (see the benchmark's docstring). In time: the share "
+    "of the drive's periods whose command answered the previous sample (the ping-pong: replies before the next "
+    "deadline); latency: drive/state -> drive/command (the ping-pong: the round trip); missing: samples absent "
+    "from the bag (the ping-pong: pings without a reply). The composed rows run without root.\n\n"
+)
+
+
+def layout_section(python: str) -> str:
+    """Section 13: composed vs processes vs the ping-pong baselines (benchmarks/bench_layout.py)."""
+    path = ROOT / "out" / "bench-layout.json"
+    out = run([python, "benchmarks/bench_layout.py", "--json", rel(path)], 1800).stdout
+    return LAYOUT_INTRO + out
+
+
 def _table(results: list[dict[str, Any]]) -> str:
     sys.path.insert(0, str(ROOT / "benchmarks"))
     from bench_ros import table
@@ -366,6 +383,7 @@ def main(argv: list[str] | None = None) -> int:
         parts.append(flood_section(python))
         parts.append(params_section(python, args.rt_priority))
         parts.append(cpu_section(python))
+        parts.append(layout_section(python))
     parts.append(f"\n_Total time of `make bench`: {time.perf_counter() - started:.0f} s._\n")
     (ROOT / "BENCHMARKS.md").write_text("\n".join(parts), encoding="utf-8")
     print("[bench] wrote BENCHMARKS.md", file=sys.stderr)

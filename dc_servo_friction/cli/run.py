@@ -49,7 +49,7 @@ from dc_servo_friction.system.plan import NODES, STOP_GRACE_S
 from dc_servo_friction.system.servo import ServoSystem
 
 #: The layout of a run unless ``--layout`` says otherwise (README: why).
-DEFAULT_LAYOUT = "processes"
+DEFAULT_LAYOUT = "composed"
 #: Exit code after Ctrl-C or SIGTERM (as a shell reports SIGINT).
 EXIT_INTERRUPTED = 130
 #: Largest ROS_DOMAIN_ID (Fast DDS's port mapping with the default participant ids).

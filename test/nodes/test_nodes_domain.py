@@ -33,7 +33,8 @@ DT_NS = 1_000_000
 
 
 def _run_cmd(out: Path, *extra: str) -> list[str]:
-    return [sys.executable, "-m", "dc_servo_friction.cli.main", "run", "--out", str(out), "--quiet", *extra]
+    cli = [sys.executable, "-m", "dc_servo_friction.cli.main"]
+    return [*cli, "run", "--layout", "processes", "--out", str(out), "--quiet", *extra]
 
 
 def _one_time_base(bag: Path, timing: str, since_ns: int) -> None:
@@ -154,4 +155,3 @@ def test_claim_without_a_choice_takes_a_free_domain() -> None:
     finally:
         a.release()
     claim(a.domain, ["controller"]).release()  # free again
-

@@ -1,4 +1,4 @@
-"""`dc-servo run`: the five processes end to end, and a node that exits early fails the run by name."""
+"""`dc-servo run`, both layouts: end to end, an early exit named, Ctrl-C, a killed supervisor."""
 
 from __future__ import annotations
 
@@ -18,7 +18,7 @@ from nodes_support import NODE_EXES
 
 from dc_servo_friction.bag.align import read_bag
 from dc_servo_friction.contract import DRIVE_STARTED
-from dc_servo_friction.core.names import NODE_NAMES
+from dc_servo_friction.core.names import COMPOSABLE_NODES, LAYOUTS, NODE_NAMES
 from dc_servo_friction.rosenv import private_domain_id as fresh_domain
 from dc_servo_friction.rosenv import ros_env
 
@@ -29,13 +29,22 @@ def _dc_servo(*args: str, timeout: float = 120.0) -> subprocess.CompletedProcess
     return subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=timeout, check=False)
 
 
-def test_run_lockstep_end_to_end(tmp_path: Path) -> None:
+#: The log file of each node's process, by layout.
+LOGS = {
+    "processes": {n: n for n in NODE_NAMES},
+    "composed": {n: "servo" if n in COMPOSABLE_NODES else n for n in NODE_NAMES},
+}
+
+
+@pytest.mark.parametrize("layout", LAYOUTS)
+def test_run_lockstep_end_to_end(tmp_path: Path, layout: str) -> None:
     out = tmp_path / "run"
-    res = _dc_servo("--duration", "0.3", "--out", str(out), "--quiet")
+    res = _dc_servo("--duration", "0.3", "--out", str(out), "--quiet", "--layout", layout)
     assert res.returncode == 0, res.stderr[-3000:]
     assert "reference done" in res.stderr
+    assert sorted(p.stem for p in (out / "logs").glob("*.log")) == sorted(set(LOGS[layout].values()))
     for node in NODE_EXES:
-        log = (out / "logs" / f"{node}.log").read_text()
+        log = (out / "logs" / f"{LOGS[layout][node]}.log").read_text()
         assert "Traceback" not in log
     assert (out / "params.yaml").is_file()
     if (out / "logs" / "recorder.log").exists():
@@ -43,7 +52,15 @@ def test_run_lockstep_end_to_end(tmp_path: Path) -> None:
         assert "tracking error" in res.stdout, res.stdout
 
 
-def test_run_reports_a_node_that_exits_early(tmp_path: Path) -> None:
+@pytest.mark.parametrize(
+    ("layout", "said"),
+    [
+        ("processes", "node controller exited early with code 2"),
+        # In one process the argument reaches every hosted node: the drive, built first, refuses it.
+        ("composed", "process servo (nodes drive, controller, model, reference) exited early with code 2"),
+    ],
+)
+def test_run_reports_a_node_that_exits_early(tmp_path: Path, layout: str, said: str) -> None:
     out = tmp_path / "run"
     res = _dc_servo(
         "--duration",
@@ -51,13 +68,15 @@ def test_run_reports_a_node_that_exits_early(tmp_path: Path) -> None:
         "--out",
         str(out),
         "--quiet",
+        "--layout",
+        layout,
         "--node-arg",
         "controller=-p",
         "--node-arg",
         "controller=drive.R_A:=-1.0",
     )
     assert res.returncode == 1, res.stderr
-    assert "node controller exited early with code 2" in res.stderr
+    assert said in res.stderr
     assert "drive.R_A" in res.stderr  # the tail of its log
     assert "Traceback" not in res.stderr
 
@@ -89,13 +108,14 @@ IGNORING_SIGINT = (
 )
 
 
-def _start_long_run(out: Path) -> tuple[subprocess.Popen[str], list[int]]:
+def _start_long_run(out: Path, layout: str) -> tuple[subprocess.Popen[str], list[int]]:
     """`dc-servo run` as a terminal job (its own session and group); wait until the drive runs.
 
     Started with SIGINT ignored, as a background job of a non-interactive shell is: it still stops on SIGINT.
     """
     env = ros_env(domain_id=fresh_domain(), force_localhost=True)
     run = [sys.executable, "-m", "dc_servo_friction.cli.main", "run", "--duration", "60", "--out", str(out), "--quiet"]
+    run += ["--layout", layout]
     # An ignored signal stays ignored across exec.
     cmd = [sys.executable, "-c", IGNORING_SIGINT, *run]
     proc = subprocess.Popen(
@@ -107,7 +127,7 @@ def _start_long_run(out: Path) -> tuple[subprocess.Popen[str], list[int]]:
         text=True,
         start_new_session=True,
     )
-    drive_log = out / "logs" / "drive.log"
+    drive_log = out / "logs" / f"{LOGS[layout]['drive']}.log"
     deadline = time.monotonic() + 90.0
     while time.monotonic() < deadline and proc.poll() is None:
         if drive_log.is_file() and DRIVE_STARTED in drive_log.read_text(errors="replace"):
@@ -116,13 +136,14 @@ def _start_long_run(out: Path) -> tuple[subprocess.Popen[str], list[int]]:
     assert proc.poll() is None, proc.communicate()[1][-3000:]
     assert DRIVE_STARTED in drive_log.read_text(errors="replace")
     children = _children(proc.pid)
-    assert len(children) == 5, children
+    assert len(children) == len(set(LOGS[layout].values())), children
     return proc, children
 
 
-def test_ctrl_c_reaches_the_supervisor_only_and_every_node_exits_0(tmp_path: Path) -> None:
+@pytest.mark.parametrize("layout", LAYOUTS)
+def test_ctrl_c_reaches_the_supervisor_only_and_every_node_exits_0(tmp_path: Path, layout: str) -> None:
     out = tmp_path / "run"
-    proc, children = _start_long_run(out)
+    proc, children = _start_long_run(out, layout)
     try:
         # The nodes run in a process group of their own: the terminal's SIGINT to the job's group
         # reaches dc-servo run only, which stops them one at a time (dc_servo_friction.system.stop).
@@ -137,13 +158,14 @@ def test_ctrl_c_reaches_the_supervisor_only_and_every_node_exits_0(tmp_path: Pat
     codes = ast.literal_eval(err.split("exit codes ", 1)[1].splitlines()[0])
     assert codes == dict.fromkeys(NODE_NAMES, 0), err[-3000:]
     for node in codes:
-        log = (out / "logs" / f"{node}.log").read_text(errors="replace")
+        log = (out / "logs" / f"{LOGS[layout][node]}.log").read_text(errors="replace")
         assert "Traceback" not in log, log[-2000:]
 
 
-def test_nodes_end_when_the_supervisor_is_killed(tmp_path: Path) -> None:
+@pytest.mark.parametrize("layout", LAYOUTS)
+def test_nodes_end_when_the_supervisor_is_killed(tmp_path: Path, layout: str) -> None:
     out = tmp_path / "run"
-    proc, children = _start_long_run(out)
+    proc, children = _start_long_run(out, layout)
     mcap = out / "bag" / "bag.mcap"
     deadline = time.monotonic() + 30.0  # until the recorder has written samples
     while time.monotonic() < deadline and not (mcap.is_file() and mcap.stat().st_size > 100_000):
