@@ -5,8 +5,8 @@
     .venv/bin/python benchmarks/bench_cpu.py --table out/a.json out/b.json   # one table of saved results
 
 Each run is ``dc-servo run --layout processes --timing realtime --duration D --rt-priority P`` (recorder
-on) in a domain of its own with ros_env(force_localhost=True); then ``dc-servo analyze --json`` reads its bag. Every node
-publishes its process's CPU time per sample of each diagnostics window (``cpu_us_per_sample``, from
+on) in a domain of its own with ros_env(force_localhost=True); then ``dc-servo analyze --json`` reads its
+bag. Every node publishes its process's CPU time per sample of each diagnostics window (``cpu_us_per_sample``, from
 ``time.process_time_ns``: the node's Python and its middleware threads); analyze takes each node's
 median over its windows (``loop.cpu_us_per_sample``). The recorder's samples are the messages it
 records (six per period), the others' their samples. Reported: per node the median over the runs

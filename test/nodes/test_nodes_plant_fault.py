@@ -27,17 +27,8 @@ def test_a_non_finite_plant_stops_the_run_with_one_line(tmp_path: Path, layout: 
     env = ros_env(domain_id=domain, force_localhost=True)
     out = tmp_path / "run"
     cmd = [sys.executable, "-m", "dc_servo_friction.cli.main", "run", "--duration", "5", "--no-recorder"]
-    cmd += [
-        "--out",
-        str(out),
-        "--quiet",
-        "--timeout",
-        "170",
-        "--set",
-        "drive.external_torque=1e306",
-        "--layout",
-        layout,
-    ]
+    cmd += ["--out", str(out), "--quiet", "--timeout", "170", "--set", "drive.external_torque=1e306"]
+    cmd += ["--layout", layout]
     # No probe on drive/state: in lock-step its subscription would count as one of the drive's peers.
     res = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=180.0, check=False)
     err = res.stderr
