@@ -47,7 +47,8 @@ def pingpong(layout: str, duration: float, rt_priority: int) -> dict[str, Any]:
     cmd += ["--rt-priority", str(rt_priority)]
     done = subprocess.run(cmd, env=_env(), capture_output=True, text=True, timeout=duration + 120, check=False)
     if done.returncode != 0:
-        return {"error": done.stderr[-500:]}
+        print(f"[bench_layout] pingpong.py exited {done.returncode}:\n{done.stderr[-3000:]}", file=sys.stderr)
+        return {"error": f"pingpong.py exited {done.returncode}"}
     return dict(json.loads(done.stdout.splitlines()[-1]))
 
 
@@ -69,7 +70,8 @@ def servo_run(  # noqa: PLR0917 - the settings of one row
             busy.kill()
             busy.wait()
     if done.returncode != 0:
-        return {"error": f"dc-servo run exited {done.returncode}: {done.stderr[-500:]}"}
+        print(f"[bench_layout] dc-servo run exited {done.returncode}:\n{done.stderr[-3000:]}", file=sys.stderr)
+        return {"error": f"dc-servo run exited {done.returncode}"}
     report = out / "analysis.json"
     subprocess.run(
         [*cli, "analyze", str(out / "bag"), "--json", str(report), "--quiet"], check=True, capture_output=True
@@ -145,7 +147,7 @@ def table(results: list[dict[str, Any]]) -> str:
     ]
     for r in results:
         if "error" in r:
-            lines.append(f"| {r['label']} | `{r['command']}` | failed: {r['error'][-120:]!r} | | | |")
+            lines.append(f"| {r['label']} | `{r['command']}` | failed: {r['error']} | | | |")
             continue
         lock = "lock-step" in r["label"]
         p50 = r.get("rtt_p50_ms", r.get("latency_p50_ms"))

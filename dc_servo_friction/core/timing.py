@@ -372,6 +372,7 @@ class TimingParams:
     Attributes:
         mode: ``realtime`` or ``lockstep``.
         command_timeout: Realtime drive: age of the newest command that gives the safe state [s].
+        min_in_time: Realtime drive: in-time fraction of the last second below which it applies 0 V.
         drive_state_subscribers: Drive: matched drive/state subscriptions to wait for.
         wait_subscribers: Matched subscriptions each data topic waits for.
         model_lead: Model: samples published ahead of the newest drive sample.
@@ -394,6 +395,7 @@ class TimingParams:
 
     mode: str
     command_timeout: float
+    min_in_time: float
     drive_state_subscribers: int
     wait_subscribers: int
     model_lead: int

@@ -72,6 +72,8 @@ class ServoNode(Node):
     EXECUTOR = "events"
     #: Whether ``timing.stop_timeout`` counts from the stop request (else from the loop's end).
     WATCHDOG_FROM_STOP = True
+    #: Whether it does the :attr:`deferred` housekeeping of the nodes hosted beside it (the drive).
+    HOSTS_HOUSEKEEPING = False
 
     def __init__(self, name: str) -> None:
         """Declare the node's schema parameters (validated by the core) and the diagnostics publisher.
@@ -101,6 +103,11 @@ class ServoNode(Node):
         self.samples = 0  # samples handled (achieved rate)
         #: The nodes of this node's process (set by nodes.process.run_nodes): more than one when composed.
         self.process_nodes: tuple[str, ...] = (name,)
+        #: True while a real-time drive in this process publishes this node's diagnostics and notes for it,
+        #: where a period has slack (nodes.drive): the node's own loop then leaves them.
+        self.deferred = False
+        #: The other nodes of its process, when it does their housekeeping (:data:`HOSTS_HOUSEKEEPING`).
+        self.housemates: list[ServoNode] = []
         self._data_publishers: list[tuple[str, Any]] = []
         self._diag_pub = self.create_publisher(DiagnosticArray, topic_path("diagnostics"), 10)
         self._diag_last_ns = time.monotonic_ns()
@@ -338,8 +345,13 @@ class ServoNode(Node):
         """True once a diagnostics period has passed since the last publish."""
         return now_ns - self._diag_last_ns >= self.timing.diagnostics_period * NS_PER_S
 
-    def maybe_publish_diagnostics(self, now_ns: int | None = None) -> None:
-        """Publish diagnostics if a diagnostics period has passed (cheap otherwise)."""
+    def maybe_publish_diagnostics(self, now_ns: int | None = None, slack: bool = False) -> None:
+        """Publish diagnostics if a diagnostics period has passed (cheap otherwise).
+
+        While :attr:`deferred`, only the drive's call in a period's slack (``slack``) does it.
+        """
+        if self.deferred and not slack:
+            return
         if self.notes:
             self.flush_notes()
         now = time.monotonic_ns() if now_ns is None else now_ns

@@ -13,13 +13,9 @@ core.timing.CommandLatch). ``drive/friction`` carries the mean friction torque o
   flight (state k+1 is published while the controller may still answer k), which hides one round
   trip per period. ``/clock`` carries the sample time every ``timing.clock_divider`` samples.
   Without a command the plant does not move: lock-step needs no safe state.
-  Start in any order: before sample 0 the drive waits, by node name, for the nodes of
-  ``timing.lockstep_peers`` to subscribe to ``drive/state`` and for the controller to publish
-  ``drive/command``; it logs what is missing every ``timing.peer_log_period`` and gives up (exit 1,
-  one line naming the missing peers) after ``timing.start_timeout``. Discovery is not symmetric (a
-  reader may match the drive's writer after the drive saw it), so a sample unanswered for
-  :data:`REOFFER_S` is published again, with the same stamp, until it is answered; every node
-  ignores a sample it already has (core.timing.Gate.DUPLICATE) and the controller answers it again.
+  Start in any order (docs/ros-native.md): before sample 0 the drive waits, by node name, for the
+  nodes of ``timing.lockstep_peers``, and gives up after ``timing.start_timeout`` (exit 1, one line);
+  a sample unanswered for :data:`REOFFER_S` is published again, with the same stamp, until answered.
 * ``timing.mode = realtime``: absolute deadlines t0 + k dt on the monotonic clock (drift free);
   the loop sleeps in the executor until ``timing.busy_wait`` before the deadline, then spins without
   sleeping, so a command that arrives just before the deadline is still taken. A whole missed
@@ -27,25 +23,18 @@ core.timing.CommandLatch). ``drive/friction`` carries the mean friction torque o
   wall time) and counted; its samples are published late, right away, up to :data:`LATE_PUBLISH_MAX`
   of them (the bag keeps every sample), and a longer stall's are not (``unpublished_periods``). A
   command answering an older sample than k-1 is a deadline miss (held); one older than
-  ``timing.command_timeout`` gives 0 V and the status "SAFE STATE" until fresh commands return.
-* A second source on ``drive/command`` is caught at every tick: by the number of matched
-  publishers (read every tick, a few microseconds), and per sample by a second answer for a sample
-  (duplicate) or one for an older sample (past), which only another publisher sends
-  (core.sources.SourceGuard; catches one in the same process too). ERROR from the first sign;
-  ``timing.multiple_publishers = safe_state`` (default) applies 0 V from the next tick until one
-  publisher is left and two periods have passed without a second answer; ``first_wins`` keeps the
-  first command per sample (later ones are dropped and counted). More than one publisher on
-  ``drive/state`` (another drive, a replay) is reported as ERROR (checked once per diagnostics
-  period).
+  ``timing.command_timeout`` gives 0 V and the status "SAFE STATE" until fresh commands return. Below
+  ``timing.min_in_time`` in time over the last second: 0 V, "DEGRADED" (core.lateness).
+* A second source on ``drive/command`` (matched publishers, read every tick; a second or an older
+  answer for a sample, core.sources.SourceGuard) is an ERROR and, by ``timing.multiple_publishers``,
+  0 V or the first command per sample (docs/faults.md); a second ``drive/state`` publisher an ERROR.
 * Another system's live drive of the same name and namespace on the domain (nodes.twins): refused,
   exit 2; the drive starts no loop before it has listened for it.
 * Inputs: non-finite values, wrong arrays or joint name, stamps not on a sample, answering a sample
   not yet published (future) or not newer than the last accepted (past) are dropped and counted.
   The core clamps the voltage to ``drive.voltage_limit`` and never applies a non-finite one.
-* The plant stays finite: should a period's integration give a non-finite state anyway, the drive
-  keeps the last finite state (never published otherwise), applies 0 V, reports ERROR (diagnostics
-  and one ``PLANT FAULT`` line, contract.PLANT_FAULT) and exits with contract.EXIT_PLANT_FAULT, so
-  a supervisor stops the run at once.
+* A period whose integration gives a non-finite state keeps the last finite one, applies 0 V, reports
+  ERROR (one contract.PLANT_FAULT line) and ends with contract.EXIT_PLANT_FAULT (the run stops at once).
 """
 
 from __future__ import annotations
@@ -62,8 +51,8 @@ from sensor_msgs.msg import JointState
 
 from dc_servo_friction.contract import DRIVE_STARTED, EPOCH_TOPIC, EXIT_PLANT_FAULT, IN_TIME_LINE, PLANT_FAULT
 from dc_servo_friction.core.drive import DcDrive
+from dc_servo_friction.core.lateness import LateGuard
 from dc_servo_friction.core.params import Config
-from dc_servo_friction.core.sources import SourceGuard
 from dc_servo_friction.core.timing import (
     NS_PER_S,
     CommandLatch,
@@ -77,6 +66,7 @@ from dc_servo_friction.core.timing import (
     tick_key,
 )
 from dc_servo_friction.nodes.base import ServoNode
+from dc_servo_friction.nodes.command_sources import CommandSources
 from dc_servo_friction.nodes.host import ONCE, POLL, Steps, Wait
 from dc_servo_friction.nodes.messages import check_joint_state, epoch_qos, input_qos, joint_state, stamp_of
 from dc_servo_friction.nodes.peers import drive_waits_for
@@ -96,6 +86,9 @@ EPOCH_QUANTUM_NS = 1_000_000
 class DriveNode(ServoNode):
     """DcDrive behind drive/state, drive/friction, drive/command (and /clock in lock-step)."""
 
+    #: In real time it publishes the diagnostics and log lines of the nodes hosted beside it (nodes.base).
+    HOSTS_HOUSEKEEPING = True
+
     def __init__(self) -> None:
         """Create the plant at rest and the topics."""
         super().__init__("drive")
@@ -104,8 +97,7 @@ class DriveNode(ServoNode):
         self.lockstep = self.timing.lockstep
         self.plant = DcDrive(cfg.drive, cfg.friction, self.dt_s)
         self.latch = CommandLatch(self.dt_s, self.timing.command_timeout)
-        self.sources = SourceGuard()
-        self.two_sources = False
+        self.sources = CommandSources(self.get_logger())
         self.pub_state = self.data_publisher(JointState, "drive/state")
         self.pub_friction = self.data_publisher(JointState, "drive/friction")
         self.pub_clock = self.create_publisher(Clock, "/clock", 10) if self.lockstep else None
@@ -120,7 +112,6 @@ class DriveNode(ServoNode):
         self.published = -1  # last published sample
         self._pub_ns = [0] * _RING
         self.safe = False
-        self.publishers_on_command = 0
         self.publishers_on_state = 1
         self.last_verdict = Verdict.START
         self.applied_voltage = 0.0
@@ -131,7 +122,11 @@ class DriveNode(ServoNode):
         self.counters["deadline_misses"] = 0
         self.counters["skipped_periods"] = 0
         self.counters["unpublished_periods"] = 0
-        self.in_time = InTimeWindow(round(1.0 / self.dt_s), remedies(self.timing.rt_priority))  # the last second
+        self._window = round(1.0 / self.dt_s)  # the in-time window: the last second
+        self._advice = remedies(self.timing.rt_priority)
+        self.in_time = InTimeWindow(self._window, self._advice)
+        self.late = LateGuard(self.timing.min_in_time)
+        self.counters["degraded_ticks"] = 0
         self.counters["stale_commands"] = 0
 
     # ---- configuration ----------------------------------------------------------------------
@@ -146,6 +141,7 @@ class DriveNode(ServoNode):
         self.plant.reset(old.theta, old.omega, old.current, old.z)
         self.plant.applied_voltage = old.applied_voltage  # still the voltage of the period that ended
         self.latch.timeout_s = self.timing.command_timeout
+        self.late.min_in_time = self.timing.min_in_time
 
     # ---- inputs -----------------------------------------------------------------------------
     def _on_command(self, msg: JointState) -> None:
@@ -168,7 +164,7 @@ class DriveNode(ServoNode):
                 self.count("duplicate_commands")
                 return
             what = "duplicate" if j == self.latch.newest_k else "past"
-            self.sources.second_answer(self.published)
+            self.sources.guard.second_answer(self.published)
             self.count("second_answers")
             self.reject("drive/command", f"{what}: answers sample {j}, already have {self.latch.newest_k}")
             return
@@ -206,26 +202,21 @@ class DriveNode(ServoNode):
 
     def _advance(self, k: int) -> None:
         """Latch the command for [t_k, t_k+1] and integrate the plant over it."""
-        n_pub = self.sub_cmd.get_publisher_count()  # a few us: matched writers, kept by the middleware
-        if n_pub > 1 and n_pub != self.publishers_on_command:
-            self.get_logger().error(f"{n_pub} publishers on drive/command at sample {k} (two controllers?)")
-        self.publishers_on_command = n_pub
-        two = n_pub > 1 or self.sources.two_sources(k)
-        if two != self.two_sources:
-            self.two_sources = two
-            if two:
-                self.get_logger().error(
-                    f"a second source on drive/command at sample {k} ({n_pub} publishers, "
-                    f"{self.sources.second_answers} second answers so far): behaviour "
-                    f"timing.multiple_publishers = {self.timing.multiple_publishers}"
-                )
-            else:
-                self.get_logger().info(f"one source on drive/command again at sample {k}")
+        two = self.sources.tick(k, self.sub_cmd.get_publisher_count(), self.timing.multiple_publishers)
         blocked = two and self.timing.multiple_publishers == "safe_state"
         u, verdict = self.latch.latch(k, blocked)
         self.counters[tick_key(verdict)] += 1
         if verdict is not Verdict.START:
             self.in_time.add(verdict is Verdict.IN_TIME)
+            if not self.lockstep and self.late.update(self.in_time, self._window) is not None:
+                line = self.late.line(k, self.in_time, self._advice)
+                if self.late.active:  # one call site per severity (rclpy's logger requires it)
+                    self.get_logger().error(line)
+                else:
+                    self.get_logger().info(line)
+        if self.late.active:  # too few commands in time: 0 V (core.lateness)
+            u = 0.0
+            self.counters["degraded_ticks"] += 1
         if verdict in (Verdict.LATE, Verdict.SAFE):
             self.counters["deadline_misses"] += 1
         if verdict is Verdict.SAFE:
@@ -266,23 +257,31 @@ class DriveNode(ServoNode):
 
     # ---- housekeeping -----------------------------------------------------------------------
     def _housekeeping(self, now: int) -> None:
+        """The drive's diagnostics when due, else those (or log lines) of one node hosted beside it: one per call."""
         if self.diagnostics_due(now):
             m = self.count_publishers("drive/state")
             if m > 1 and m != self.publishers_on_state:
                 self.get_logger().error(f"{m} publishers on drive/state: another drive (or a replay) on this domain")
             self.publishers_on_state = m
             self.maybe_publish_diagnostics(now)
+            return
+        for node in self.housemates:
+            if node.notes or node.diagnostics_due(now):
+                node.maybe_publish_diagnostics(now, slack=True)
+                return
 
     def status(self) -> tuple[int, str]:
         """ERROR for a plant fault or two sources, WARN in the safe state, else the last second's in-time level."""
         if self.plant_fault is not None:
             return 2, f"{PLANT_FAULT}: {self.plant_fault}"
-        if self.two_sources:
+        if self.sources.two:
             return 2, "a second source on drive/command (two answers for one sample)"
-        if self.publishers_on_command > 1:
-            return 2, f"{self.publishers_on_command} publishers on drive/command"
+        if self.sources.publishers > 1:
+            return 2, f"{self.sources.publishers} publishers on drive/command"
         if self.publishers_on_state > 1:
             return 2, f"{self.publishers_on_state} publishers on drive/state"
+        if self.late.active:
+            return 2, f"DEGRADED: 0 V, {100 * self.in_time.fraction:.1f} % of the last second's commands in time"
         if self.safe:
             return 1, "SAFE STATE: 0 V, no fresh command"
         if not self.lockstep and self.in_time.filled:
@@ -303,11 +302,12 @@ class DriveNode(ServoNode):
             "mode": self.timing.mode,
             "sample": str(self.published),
             "safe_state": str(self.safe).lower(),
+            "degraded": str(self.late.active).lower(),
             "applied_voltage_v": f"{self.applied_voltage:.6g}",
             "last_verdict": self.last_verdict.value,
-            "command_publishers": str(self.publishers_on_command),
+            "command_publishers": str(self.sources.publishers),
             "state_publishers": str(self.publishers_on_state),
-            "second_source": str(self.two_sources).lower(),
+            "second_source": str(self.sources.two).lower(),
             **self._drift(),
         }
 
@@ -337,7 +337,7 @@ class DriveNode(ServoNode):
             yield ONCE, 0.05
         if stop:
             return False
-        self.publishers_on_command = self.sub_cmd.get_publisher_count()
+        self.sources.publishers = self.sub_cmd.get_publisher_count()
         end = time.monotonic_ns() + int(self.timing.settle * NS_PER_S)
         while not stop and time.monotonic_ns() < end:
             yield ONCE, 0.02
@@ -346,8 +346,8 @@ class DriveNode(ServoNode):
 
     def steps(self, stop: StopFlag) -> Steps:
         """Wait for the peers, then run the selected timing mode until stopped (1: peers never came)."""
-        composed = len(self.process_nodes) > 1
-        self.in_time = InTimeWindow(round(1.0 / self.dt_s), remedies(self.timing.rt_priority, composed))
+        self._advice = remedies(self.timing.rt_priority, composed=len(self.process_nodes) > 1)
+        self.in_time = InTimeWindow(self._window, self._advice)
         if not (yield from self._wait_for_peers(stop)):
             return 0 if stop else 1
         self.started_ns = time.monotonic_ns()
@@ -413,6 +413,8 @@ class DriveNode(ServoNode):
         late_work_ns = busy_ns + int(0.3 * dt_s * NS_PER_S)
         sched = Schedule(self._realtime_epoch(), dt_s)
         jitter = self.stat("jitter")
+        for node in self.housemates:
+            node.deferred = True
         k = 0
         chores = -1  # sample whose friction is still to publish
         while not stop:

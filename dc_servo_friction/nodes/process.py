@@ -209,6 +209,8 @@ def run_nodes(
         for n in nodes:
             n.stop_flag = stop
             n.process_nodes = tuple(m.get_name() for m in nodes)
+            if n.HOSTS_HOUSEKEEPING:
+                n.housemates = [m for m in nodes if m is not n]
         code = run_loops(executor, [n.steps(stop) for n in nodes])
         if any(n.twins.refusal is not None for n in nodes):
             code = EXIT_CONFIG

@@ -6,9 +6,11 @@ Expected: the reference runs to its end; every node exits 0 on SIGINT without a 
 shutdown report accounts for every tick (in time + late + safe + start + blocked = ticks) and its
 deadline misses equal late + safe ticks, so misses are counted rather than lost; the drive's state stays
 finite and within its own limits (|i_A| <= current limit, |omega| <= the no-load speed at the voltage
-limit, |u_A| <= voltage limit). Tracking is not asserted: with ordinary scheduling and a hog, 10-50 % of
-commands arrive in time here and the loop can swing to ~0.7 rad (docs/timing.md, "Under a CPU hog"); the in-time
-fraction is a benchmark figure (benchmarks/run_all.py).
+limit, |u_A| <= voltage limit), and the position never swings past twice the reference amplitude: with
+ordinary scheduling and a hog, 5-50 % of commands arrive in time here, and below timing.min_in_time the
+drive applies 0 V and says so (DEGRADED, core.lateness) instead of running a loop whose held late commands
+act as extra delay (before, it swung to ~0.7 rad; docs/timing.md). The in-time fraction is a benchmark
+figure (benchmarks/run_all.py).
 """
 
 from __future__ import annotations
@@ -83,6 +85,9 @@ def test_realtime_loop_survives_a_cpu_hog(tmp_path: Path) -> None:
     assert abs(float(report["applied_voltage_v"])) <= VOLTAGE_LIMIT_V
     theta_max = max(abs(s[0]) for s in samples)
     in_time = ticks.get("ticks_in_time", 0) / max(1, int(report["samples"]))
-    # Not asserted (a finding, docs/timing.md): with this few commands in time the held stale
-    # commands act as extra delay and the loop can swing far past the reference amplitude.
     print(f"under a CPU hog: {in_time:.0%} of commands in time, max |theta| = {theta_max:.3g} rad")
+    # Held late commands act as extra delay: below timing.min_in_time the drive applies 0 V and says so
+    # (core.lateness), so the position never swings past the reference (before, to ~0.7 rad here).
+    if in_time < 0.9:
+        assert "DEGRADED at sample" in drive.stderr, drive.stderr[-3000:]
+    assert theta_max <= 2.0 * AMPLITUDE_RAD, f"max |theta| {theta_max:.3g} rad at {in_time:.0%} of commands in time"

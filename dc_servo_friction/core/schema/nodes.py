@@ -40,6 +40,7 @@ NODE_KEYS: dict[str, tuple[str, ...]] = {
         "control.rate_hz",
         *_LOOP_NODE,
         "timing.command_timeout",
+        "timing.min_in_time",
         "timing.drive_state_subscribers",
         "timing.start_timeout",
         "timing.busy_wait",

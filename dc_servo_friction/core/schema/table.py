@@ -212,6 +212,15 @@ SCHEMA += (
         read_only=True,
     ),
     ParamSpec(
+        "timing.min_in_time",
+        0.9,
+        "1",
+        "realtime drive: below this share of the last second's commands in time it applies 0 V (DEGRADED: held late "
+        "commands act as extra delay) until the share is 0.05 above it again; 0: never",
+        low=0.0,
+        high=1.0,
+    ),
+    ParamSpec(
         "timing.command_timeout",
         0.05,
         "s",
