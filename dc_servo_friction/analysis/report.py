@@ -63,6 +63,8 @@ class LoopStats:
             sample (core.timing.in_time_fraction of its tick counters, as of its last diagnostics
             status); NaN without the drive's diagnostics.
         skipped_periods: Periods the real-time drive skipped to stay aligned (its last status; -1 without).
+        degraded_periods: Periods the real-time drive applied 0 V because too few commands were in time
+            (``timing.min_in_time``, core.lateness; its last status; -1 without).
         cpu_us_per_sample: Per node (status name), its process's CPU time per sample [us]: the median
             over its diagnostics windows (each window's CPU time over the samples it handled).
         process_nodes: Per node hosted with others (composed), the nodes of its process, space-separated:
@@ -85,6 +87,7 @@ class LoopStats:
     late_commands: int
     in_time_fraction: float = math.nan
     skipped_periods: int = -1
+    degraded_periods: int = -1
     cpu_us_per_sample: dict[str, float] = field(default_factory=dict)
     process_nodes: dict[str, str] = field(default_factory=dict)
     diagnostics: dict[str, dict[str, KeyStats]] = field(default_factory=dict)
@@ -193,6 +196,7 @@ def loop_statistics(run: RunData, nominal_rate_hz: float) -> LoopStats | None:
         late_commands=int((latency > period_ms).sum()) if run.timing_mode == "realtime" else -1,
         in_time_fraction=in_time_fraction({k: v.last for k, v in drive.items()}),
         skipped_periods=int(drive["skipped_periods"].last) if "skipped_periods" in drive else -1,
+        degraded_periods=int(drive["degraded_ticks"].last) if "degraded_ticks" in drive else -1,
         cpu_us_per_sample=node_medians(run, "cpu_us_per_sample"),
         process_nodes=process_nodes(run),
         diagnostics=diagnostics,
@@ -380,6 +384,7 @@ def format_bag(r: BagReport) -> str:
             lines.append(
                 f"  in time          {100 * loop.in_time_fraction:.1f} % of the drive's periods applied the answer "
                 f"to the previous sample; {loop.skipped_periods} periods skipped"
+                + (f"; {loop.degraded_periods} at 0 V (DEGRADED)" if loop.degraded_periods > 0 else "")
             )
             if loop.in_time_fraction < IN_TIME_OK:
                 advice = [r for r in REMEDIES if not (loop.process_nodes and "composed" in r)]

@@ -49,7 +49,7 @@ from builtin_interfaces.msg import Time
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
-from dc_servo_friction.contract import DRIVE_STARTED, EPOCH_TOPIC, EXIT_PLANT_FAULT, IN_TIME_LINE, PLANT_FAULT
+from dc_servo_friction.contract import EPOCH_TOPIC, EXIT_PLANT_FAULT, IN_TIME_LINE, PLANT_FAULT
 from dc_servo_friction.core.drive import DcDrive
 from dc_servo_friction.core.lateness import LateGuard
 from dc_servo_friction.core.params import Config
@@ -69,7 +69,7 @@ from dc_servo_friction.nodes.base import ServoNode
 from dc_servo_friction.nodes.command_sources import CommandSources
 from dc_servo_friction.nodes.host import ONCE, POLL, Steps, Wait
 from dc_servo_friction.nodes.messages import check_joint_state, epoch_qos, input_qos, joint_state, stamp_of
-from dc_servo_friction.nodes.peers import drive_waits_for
+from dc_servo_friction.nodes.peers import wait_for_peers
 from dc_servo_friction.nodes.process import StopFlag, run_node
 
 _RING = 4096  # publish times kept for the command latency (4 s at 1 kHz)
@@ -319,36 +319,11 @@ class DriveNode(ServoNode):
         return {"drift_ms": f"{(at - t0 - stamp_ns(k, self.dt_s)) / 1e6:.4f}"}
 
     # ---- loops ------------------------------------------------------------------------------
-    def _wait_for_peers(self, stop: StopFlag) -> Generator[Wait, None, bool]:
-        """Wait for the peers; False if they were not all up after ``timing.start_timeout`` (logged)."""
-        last = 0
-        give_up = time.monotonic_ns() + int(self.timing.start_timeout * NS_PER_S)
-        while not stop:
-            what = drive_waits_for(self)
-            if not what:
-                break
-            if time.monotonic_ns() > give_up:
-                self.get_logger().error(
-                    f"cannot start: after timing.start_timeout = {self.timing.start_timeout:g} s still waiting for "
-                    + "; ".join(what)
-                )
-                return False
-            last = self.wait_log(what, last)
-            yield ONCE, 0.05
-        if stop:
-            return False
-        self.sources.publishers = self.sub_cmd.get_publisher_count()
-        end = time.monotonic_ns() + int(self.timing.settle * NS_PER_S)
-        while not stop and time.monotonic_ns() < end:
-            yield ONCE, 0.02
-        self.get_logger().info(f"{DRIVE_STARTED} {self.timing.mode} at {self.config.control.rate_hz:g} Hz")
-        return True
-
     def steps(self, stop: StopFlag) -> Steps:
         """Wait for the peers, then run the selected timing mode until stopped (1: peers never came)."""
         self._advice = remedies(self.timing.rt_priority, composed=len(self.process_nodes) > 1)
         self.in_time = InTimeWindow(self._window, self._advice)
-        if not (yield from self._wait_for_peers(stop)):
+        if not (yield from wait_for_peers(self, stop)):
             return 0 if stop else 1
         self.started_ns = time.monotonic_ns()
         if self.lockstep:

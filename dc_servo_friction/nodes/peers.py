@@ -1,4 +1,4 @@
-"""Which named peers a node sees on a topic, from the ROS graph (node names, not subscriber counts).
+"""Which named peers a node sees on a topic (node names, not subscriber counts), and the drive's wait for them.
 
 The lock-step drive waits for its peers by name: a count of matched subscriptions cannot tell the
 controller from a recorder, a probe or ``ros2 topic echo``, so a run started in any order could begin
@@ -7,13 +7,19 @@ before the node that answers (or records) sample 0 was there.
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+import time
+from collections.abc import Generator, Iterable
 from typing import TYPE_CHECKING
 
 from rclpy.node import Node
 
+from dc_servo_friction.contract import DRIVE_STARTED
+from dc_servo_friction.core.timing import NS_PER_S
+from dc_servo_friction.nodes.host import ONCE, Wait
+
 if TYPE_CHECKING:
     from dc_servo_friction.nodes.drive import DriveNode
+    from dc_servo_friction.nodes.process import StopFlag
 
 
 def subscribed_nodes(node: Node, topic: str) -> set[str]:
@@ -55,3 +61,32 @@ def drive_waits_for(drive: DriveNode) -> list[str]:
     elif drive.sub_cmd.get_publisher_count() < 1:
         what.append("a publisher on drive/command (the controller)")
     return what
+
+
+def wait_for_peers(drive: DriveNode, stop: StopFlag) -> Generator[Wait, None, bool]:
+    """The drive's loop until its peers are up (:func:`drive_waits_for`) and discovery settled.
+
+    Returns False if they were not all up after ``timing.start_timeout`` (logged in one line) or on a stop.
+    """
+    last = 0
+    give_up = time.monotonic_ns() + int(drive.timing.start_timeout * NS_PER_S)
+    while not stop:
+        what = drive_waits_for(drive)
+        if not what:
+            break
+        if time.monotonic_ns() > give_up:
+            drive.get_logger().error(
+                f"cannot start: after timing.start_timeout = {drive.timing.start_timeout:g} s still waiting for "
+                + "; ".join(what)
+            )
+            return False
+        last = drive.wait_log(what, last)
+        yield ONCE, 0.05
+    if stop:
+        return False
+    drive.sources.publishers = drive.sub_cmd.get_publisher_count()
+    end = time.monotonic_ns() + int(drive.timing.settle * NS_PER_S)
+    while not stop and time.monotonic_ns() < end:
+        yield ONCE, 0.02
+    drive.get_logger().info(f"{DRIVE_STARTED} {drive.timing.mode} at {drive.config.control.rate_hz:g} Hz")
+    return True
