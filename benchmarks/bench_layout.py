@@ -2,6 +2,7 @@
 
     .venv/bin/python benchmarks/bench_layout.py                      # the targets' durations (make bench)
     .venv/bin/python benchmarks/bench_layout.py --duration 20 --short 10
+    .venv/bin/python benchmarks/bench_layout.py --table out/bench-layout.json   # the table of a saved run
 
 Rows, one after the other in one run (the machine is shared: compare within a run):
 
@@ -172,7 +173,13 @@ def main() -> int:
     parser.add_argument("--short", type=float, default=20.0, help="baselines, 2 kHz, lock-step [s] (default 20)")
     parser.add_argument("--rt-priority", type=int, default=20, help="SCHED_FIFO priority of the priority rows")
     parser.add_argument("--json", type=Path, help="write the results here")
+    parser.add_argument("--table", type=Path, metavar="JSON", help="only print the table of saved results")
     args = parser.parse_args()
+    if args.table:
+        saved = json.loads(args.table.read_text())
+        print(f"`{saved['command']}` (one run per row, one after the other):\n")
+        print(table(saved["results"]))
+        return 0
     results = rows(args)
     command = shlex.join(["benchmarks/bench_layout.py", *sys.argv[1:]])
     print(f"`{command}` (one run per row, one after the other):\n")

@@ -19,7 +19,6 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile
-from rclpy.serialization import deserialize_message
 from rclpy.subscription import Subscription
 from sensor_msgs.msg import JointState
 
@@ -35,6 +34,7 @@ from dc_servo_friction.contract import (
 from dc_servo_friction.core.params import Config
 from dc_servo_friction.core.schema import SPECS, ConfigError, Value, keys_for_node, owned_keys
 from dc_servo_friction.core.timing import NS_PER_S, Gate, StampGate, Stats, TimingParams
+from dc_servo_friction.nodes.cdr import decode_joint_state
 from dc_servo_friction.nodes.host import ONCE, Steps
 from dc_servo_friction.nodes.messages import (
     MAX_JOINT_STATE_BYTES,
@@ -295,14 +295,14 @@ class ServoNode(Node):
 
         The subscription takes the serialized bytes; one longer than :data:`MAX_JOINT_STATE_BYTES` is
         rejected as ``length`` without being deserialized (an 8 MB array would cost 8 MB of Python
-        objects and the time to build them), the others are deserialized and handed to ``callback``.
+        objects and the time to build them), the others are decoded (nodes.cdr) and handed to ``callback``.
         """
 
         def on_raw(data: bytes) -> None:
             if len(data) > MAX_JOINT_STATE_BYTES:
                 self.reject(topic, f"length: {len(data)} bytes serialized (at most {MAX_JOINT_STATE_BYTES})")
                 return
-            callback(deserialize_message(data, JointState))
+            callback(decode_joint_state(data))  # nodes.cdr: struct, not rclpy's conversion (a fifth of the time)
 
         return self.create_subscription(JointState, topic, on_raw, qos, raw=True)
 
