@@ -70,7 +70,7 @@
       stuck_velocity: 0.0001
     timing:
       mode: realtime
-      min_in_time: 0.9
+      min_in_time: 0.5
       command_timeout: 0.05
       drive_state_subscribers: 1
       wait_subscribers: 0

@@ -17,7 +17,7 @@ from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from dc_servo_friction.core.names import NODE_NAMES, STORAGES
+from dc_servo_friction.core.names import COMPOSABLE_NODES, CONTAINER_NAME, LAYOUTS, NODE_NAMES, STORAGES
 from dc_servo_friction.core.schema import SPECS, ConfigError, Value, load_config_file, validate_value
 
 #: The ROS package (ament index name) of the executables and of the shipped params file.
@@ -50,6 +50,11 @@ LAUNCH_ARGUMENTS: tuple[LaunchArgument, ...] = (
     LaunchArgument("params_file", "", "ROS params file (default: the installed config/dc_servo.yaml)"),
     LaunchArgument("bag", "", "bag directory the recorder creates; empty: no recorder"),
     LaunchArgument("storage", STORAGES[0], "bag storage: " + ", ".join(STORAGES)),
+    LaunchArgument(
+        "layout",
+        "processes",
+        "processes: one process per node; composed: the loop nodes in one process (the container servo)",
+    ),
 )
 
 
@@ -61,11 +66,22 @@ class NodeLaunch:
         executable: Executable (and node name) in :data:`PACKAGE`.
         parameters: Overrides applied after the params file.
         ends_run: The launch shuts down when this node exits (the reference, after its last sample).
+        hosted: The container's nodes and each one's overrides (then ``parameters`` is empty, the process
+            takes no node name and its arguments are :meth:`arguments`).
     """
 
     executable: str
     parameters: dict[str, Value] = field(default_factory=dict)
     ends_run: bool = False
+    hosted: dict[str, dict[str, Value]] = field(default_factory=dict)
+
+    def arguments(self) -> list[str]:
+        """The executable's own arguments (the container's ``--nodes``)."""
+        return ["--nodes", ",".join(self.hosted)] if self.hosted else []
+
+    def params_document(self) -> dict[str, object]:
+        """The hosted nodes' overrides as a params-file document (one section per node)."""
+        return {name: {"ros__parameters": dict(params)} for name, params in self.hosted.items()}
 
 
 def lockstep_peers(started: Iterable[str]) -> str:
@@ -79,11 +95,14 @@ def launch_plan(
     compensation: str = "",
     bag: str = "",
     storage: str = STORAGES[0],
+    *,
+    layout: str = "processes",
 ) -> list[NodeLaunch]:
     """The nodes to start for the launch arguments ("" keeps the params file's value).
 
     The params file is read (and validated) here too: its ``timing.mode`` decides ``use_sim_time``
-    when the ``timing`` argument is empty.
+    when the ``timing`` argument is empty. ``layout = composed`` puts the loop nodes, with the same
+    overrides each, into one container entry (the recorder keeps its own).
 
     Raises:
         ConfigError: The params file or an argument is invalid; the message names it.
@@ -96,6 +115,9 @@ def launch_plan(
         common["compensation.mode"] = validate_value("compensation.mode", compensation)
     if storage not in STORAGES:
         msg = f"storage = {storage!r} is not allowed: expected one of {', '.join(STORAGES)}"
+        raise ConfigError(msg)
+    if layout not in LAYOUTS:
+        msg = f"layout = {layout!r} is not allowed: expected one of {', '.join(LAYOUTS)}"
         raise ConfigError(msg)
     mode = timing or str(from_file.get("timing.mode", SPECS["timing.mode"].default))
     names = [n for n in NODE_NAMES if bag or n != "recorder"]
@@ -110,4 +132,8 @@ def launch_plan(
         if name != "recorder":
             params["timing.lockstep_peers"] = lockstep_peers(names)
         plan.append(NodeLaunch(name, params, ends_run=name == "reference"))
-    return plan
+    if layout == "processes":
+        return plan
+    hosted = {n.executable: n.parameters for n in plan if n.executable in COMPOSABLE_NODES}
+    hosted = {name: hosted[name] for name in COMPOSABLE_NODES}
+    return [*(n for n in plan if n.executable not in hosted), NodeLaunch(CONTAINER_NAME, ends_run=True, hosted=hosted)]

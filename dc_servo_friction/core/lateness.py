@@ -7,7 +7,9 @@ phase margin and swings (measured under a CPU hog with five ordinary-scheduled p
 reference amplitude, docs/timing.md). A command arriving late cannot be made in time, and nothing in the
 drive can tell a stale command that is still harmless from one that is not, so when the last second's
 in-time fraction falls below ``timing.min_in_time`` the drive applies 0 V (its safe state) and says so,
-and it resumes once the fraction is :data:`RESUME_MARGIN` above that again. Without an integrator the
+and it resumes once the fraction is :data:`RESUME_MARGIN` above that again. The default, 0.5, leaves
+alone a loop that misses some deadlines (held one period, a command costs a few degrees of phase at
+crossover) and stops one that misses most of them (measured: 5-13 % in time under the hog). Without an integrator the
 controller needs no reset for it: its compensation works on the voltage the drive reports it applied.
 
 Pure: no rclpy. The drive feeds it the same window as its diagnostics (core.timing.InTimeWindow).

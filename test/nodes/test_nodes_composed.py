@@ -114,15 +114,18 @@ def test_servo_and_recorder_started_by_hand_from_the_shipped_file_equal_offline(
         ("", "none given"),
     ],
 )
-def test_servo_refuses_nodes_it_cannot_host_with_one_line(nodes: str, said: str) -> None:
+def test_servo_refuses_nodes_it_cannot_host(nodes: str, said: str) -> None:
     with pytest.raises(ValueError, match=said):
         parse_nodes(nodes)
+
+
+def test_the_servo_executable_says_so_in_one_line_and_exits_2() -> None:
     env = ros_env(domain_id=fresh_domain(), force_localhost=True)
-    cmd = [*node_command(CONTAINER_NAME), "--nodes", nodes, "--ros-args", "-p", "timing.mode:=lockstep"]
+    cmd = [*node_command(CONTAINER_NAME), "--nodes", "drive,recorder", "--ros-args", "-p", "timing.mode:=lockstep"]
     done = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=60, check=False)
     assert done.returncode == 2, done.stderr
     assert done.stderr.strip().startswith(f"{CONTAINER_NAME}: error: --nodes"), done.stderr
-    assert said in done.stderr
+    assert "recorder is not hosted" in done.stderr
     assert len(done.stderr.strip().splitlines()) == 1, done.stderr
 
 

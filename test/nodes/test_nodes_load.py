@@ -88,6 +88,6 @@ def test_realtime_loop_survives_a_cpu_hog(tmp_path: Path) -> None:
     print(f"under a CPU hog: {in_time:.0%} of commands in time, max |theta| = {theta_max:.3g} rad")
     # Held late commands act as extra delay: below timing.min_in_time the drive applies 0 V and says so
     # (core.lateness), so the position never swings past the reference (before, to ~0.7 rad here).
-    if in_time < 0.9:
+    if in_time < 0.5:
         assert "DEGRADED at sample" in drive.stderr, drive.stderr[-3000:]
     assert theta_max <= 2.0 * AMPLITUDE_RAD, f"max |theta| {theta_max:.3g} rad at {in_time:.0%} of commands in time"

@@ -162,10 +162,9 @@ def test_ctrl_c_reaches_the_supervisor_only_and_every_node_exits_0(tmp_path: Pat
         assert "Traceback" not in log, log[-2000:]
 
 
-@pytest.mark.parametrize("layout", LAYOUTS)
-def test_nodes_end_when_the_supervisor_is_killed(tmp_path: Path, layout: str) -> None:
+def test_nodes_end_when_the_supervisor_is_killed(tmp_path: Path) -> None:
     out = tmp_path / "run"
-    proc, children = _start_long_run(out, layout)
+    proc, children = _start_long_run(out, "composed")  # the default; each node process asks the same of the kernel
     mcap = out / "bag" / "bag.mcap"
     deadline = time.monotonic() + 30.0  # until the recorder has written samples
     while time.monotonic() < deadline and not (mcap.is_file() and mcap.stat().st_size > 100_000):

@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from dc_servo_friction.core.names import NODE_NAMES
+from dc_servo_friction.core.names import COMPOSABLE_NODES, CONTAINER_NAME, NODE_NAMES
 from dc_servo_friction.core.schema import ConfigError
 from dc_servo_friction.launching import LAUNCH_ARGUMENTS, launch_plan
 
@@ -30,6 +30,23 @@ source = PythonLaunchDescriptionSource(sys.argv[1])
 service.include_launch_description(IncludeLaunchDescription(source, launch_arguments=args))
 sys.exit(service.run())
 """
+
+
+def test_a_composed_plan_hosts_the_loop_nodes_in_the_container_with_the_same_overrides() -> None:
+    processes = {n.executable: n.parameters for n in launch_plan(SHIPPED, "lockstep", bag="out/b")}
+    plan = launch_plan(SHIPPED, "lockstep", bag="out/b", layout="composed")
+    assert [n.executable for n in plan] == ["recorder", CONTAINER_NAME]
+    recorder, container = plan
+    assert recorder.parameters == processes["recorder"]
+    assert list(container.hosted) == list(COMPOSABLE_NODES)
+    assert container.hosted == {name: processes[name] for name in COMPOSABLE_NODES}
+    assert container.ends_run and not container.parameters
+    assert container.arguments() == ["--nodes", ",".join(COMPOSABLE_NODES)]
+    doc = container.params_document()
+    assert doc["controller"]["ros__parameters"]["use_sim_time"] is True
+    assert "use_sim_time" not in doc["drive"]["ros__parameters"]
+    with pytest.raises(ConfigError, match="layout"):
+        launch_plan(SHIPPED, layout="threads")
 
 
 def test_plan_starts_four_nodes_without_a_bag_and_five_with_one() -> None:
@@ -79,9 +96,11 @@ def _launch_importable() -> bool:
 
 
 @pytest.mark.skipif(not _launch_importable(), reason="the ROS 'launch'/'launch_ros' packages are not installed here")
-@pytest.mark.parametrize("timing", ["lockstep", "realtime"])
+@pytest.mark.parametrize(
+    ("timing", "layout"), [("lockstep", "processes"), ("realtime", "processes"), ("realtime", "composed")]
+)
 def test_ros2_launch_runs_one_axis_to_the_end_and_every_node_exits_0(
-    colcon_install, tmp_path: Path, timing: str
+    colcon_install, tmp_path: Path, timing: str, layout: str
 ) -> None:
     params = tmp_path / "run.yaml"
     doc = yaml.safe_load(SHIPPED.read_text())
@@ -92,7 +111,7 @@ def test_ros2_launch_runs_one_axis_to_the_end_and_every_node_exits_0(
     # The install first; then wherever this interpreter found launch and launch_ros (a ROS underlay).
     env["PYTHONPATH"] = os.pathsep.join([env.get("PYTHONPATH", ""), *sys.path])
     bag = tmp_path / "bag"
-    args = [f"timing:={timing}", "namespace:=/axis7", f"params_file:={params}", f"bag:={bag}"]
+    args = [f"timing:={timing}", "namespace:=/axis7", f"params_file:={params}", f"bag:={bag}", f"layout:={layout}"]
     done = subprocess.run(
         [sys.executable, "-c", LAUNCH_SCRIPT, str(launch_file), *args],
         env=env,
@@ -105,7 +124,8 @@ def test_ros2_launch_runs_one_axis_to_the_end_and_every_node_exits_0(
     out = done.stdout + done.stderr
     assert done.returncode == 0, out[-4000:]
     finished = re.findall(r"\[INFO\] \[(\w+)-\d+\]: process has finished cleanly", out)
-    assert sorted(finished) == sorted(NODE_NAMES), out[-4000:]
+    processes = NODE_NAMES if layout == "processes" else ("recorder", CONTAINER_NAME)
+    assert sorted(finished) == sorted(processes), out[-4000:]
     assert "process has died" not in out, out[-4000:]
     assert "reference done" in out
     assert (bag / "metadata.yaml").is_file()

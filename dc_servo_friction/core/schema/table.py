@@ -213,7 +213,7 @@ SCHEMA += (
     ),
     ParamSpec(
         "timing.min_in_time",
-        0.9,
+        0.5,
         "1",
         "realtime drive: below this share of the last second's commands in time it applies 0 V (DEGRADED: held late "
         "commands act as extra delay) until the share is 0.05 above it again; 0: never",
