@@ -66,9 +66,11 @@ unit: venv
 bench: venv
 	$(PY) benchmarks/run_all.py
 
-# A 10-minute real-time run of all five nodes: memory, queues, recorder keeping up (writes SOAK.md).
+# A 10-minute real-time run of all five nodes: memory, queues, recorder keeping up (writes SOAK.md);
+# then 10 minutes of the composed layout (out/soak-composed.json, the README's performance table).
 soak: venv
 	$(PY) benchmarks/soak.py
+	$(PY) benchmarks/soak_composed.py --json out/soak-composed.json
 
 clean:
 	rm -rf $(VENV) build install log out dc_servo_friction.egg-info .mypy_cache .ruff_cache .pytest_cache

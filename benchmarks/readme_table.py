@@ -291,6 +291,16 @@ def performance_table() -> str | None:
                 f"{stop['node_exits']} exits, median {stop['exit_s_median']} s, max {stop['exit_s_max']} s; "
                 f"{stop['not_zero_or_hung']} not 0 or hung | every node exits 0 | {_verdict(bad == 0)} |"
             )
+    composed = _load("soak-composed.json")
+    if composed and "error" not in composed:
+        growth = composed["rss_growth_pct"]
+        worst = max(growth, key=lambda n: abs(growth[n]))
+        ok = all(abs(g) <= 5.0 for g in growth.values()) and composed["missing_samples"] == 0
+        lines.append(
+            f"| 10-minute soak, composed, {composed['rate_hz']:g} Hz, default scheduling (soak_composed.py) | "
+            f"{100 * composed['in_time_fraction']:.1f} % in time; largest RSS growth {worst} {growth[worst]} %; "
+            f"{composed['missing_samples']} samples missing | RSS growth ≤ 5 %, 0 missing | {_verdict(ok)} |"
+        )
     for hz in (1000, 500):
         soak = _load(f"soak-{hz}hz.json")
         if not soak:

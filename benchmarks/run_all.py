@@ -274,7 +274,7 @@ def cpu_section(python: str) -> str:
 #: The text above section 13's table.
 LAYOUT_INTRO = (
     "## 13. Composed and processes, beside the bare ping-pong baselines\n\n"
-    "One run per row, one after the other in one `make bench` (see the benchmark's docstring). In time: the share "
+    "One run per row, one after the other in one run of the benchmark (see its docstring). In time: the share "
     "of the drive's periods whose command answered the previous sample (the ping-pong: replies before the next "
     "deadline); latency: drive/state -> drive/command (the ping-pong: the round trip); missing: samples absent "
     "from the bag (the ping-pong: pings without a reply). The composed rows run without root.\n\n"

@@ -83,7 +83,8 @@ def soak(duration: float, rate: float) -> dict[str, Any]:
             print(err[-3000:], file=sys.stderr)
             return {"error": f"dc-servo run exited {proc.returncode}"}
         report = out / "analysis.json"
-        subprocess.run([*cli, "analyze", str(out / "bag"), "--json", str(report), "--quiet"], check=True, env=env)
+        analyze = [*cli, "analyze", str(out / "bag"), "--json", str(report), "--quiet"]
+        subprocess.run(analyze, check=True, env=env, stdout=subprocess.DEVNULL)
         bag = json.loads(report.read_text())["bags"][0]
     loop = bag["loop"]
     recorder: dict[str, Any] = next((v for k, v in loop["diagnostics"].items() if k.endswith("recorder")), {})

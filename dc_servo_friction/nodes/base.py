@@ -68,7 +68,7 @@ class ServoNode(Node):
             0 in lock-step; in real time the drive's, from ``drive/epoch`` (None until it arrived).
     """
 
-    #: Executor of the process: "events" (EventsExecutor) or "waitset" (see nodes.process).
+    #: Executor of the process: "events" (EventsExecutor) or "waitset" (see nodes.process; :meth:`executor_kind`).
     EXECUTOR = "events"
     #: Whether ``timing.stop_timeout`` counts from the stop request (else from the loop's end).
     WATCHDOG_FROM_STOP = True
@@ -119,6 +119,10 @@ class ServoNode(Node):
         #: Set by the process (nodes.process.run_node): a refusal stops the loop through it.
         self.stop_flag: StopFlag | None = None
         self.twins = TwinWatch(self, self._refuse)
+
+    def executor_kind(self) -> str:
+        """The executor of this node alone in its process: :data:`EXECUTOR` (the followers: by timing mode)."""
+        return self.EXECUTOR
 
     def _refuse(self, line: str) -> None:
         """Another system of ours runs here (nodes.twins): log the line and stop (the process exits 2)."""

@@ -386,6 +386,7 @@ class DriveNode(ServoNode):
         # Non-critical work of sample k (friction, diagnostics) waits until the command answering k
         # is in, or until this long before the next deadline: it never delays the round trip.
         late_work_ns = busy_ns + int(0.3 * dt_s * NS_PER_S)
+        catch_up_ns = int(0.25 * dt_s * NS_PER_S)
         sched = Schedule(self._realtime_epoch(), dt_s)
         jitter = self.stat("jitter")
         for node in self.housemates:
@@ -413,7 +414,11 @@ class DriveNode(ServoNode):
                 self._advance(k)
                 if late:
                     self._publish_friction(k)
-                    yield POLL  # a callback between them: the controller's keep-last reader takes each one
+                    # Its answer (or a quarter period) before the next: the controller's keep-last reader
+                    # takes each one, and the catch-up converges (each late sample costs < dt / 4).
+                    until = time.monotonic_ns() + catch_up_ns
+                    while (self.latch.newest_k or -1) < k and time.monotonic_ns() < until:
+                        yield POLL
                 k += 1
             if skip:
                 self.counters["skipped_periods"] += skip

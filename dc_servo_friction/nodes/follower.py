@@ -53,6 +53,15 @@ class FollowerNode(ServoNode):
 
     EXECUTOR = "waitset"
 
+    def executor_kind(self) -> str:
+        """Real time: the wait-set executor (bounded backlog). Lock-step: the EventsExecutor.
+
+        A lock-step loop is flow-controlled (the drive waits for each answer), so no event queue can
+        grow; there the wait-set executor's ``spin_once``, a few hundred microseconds of CPU per sample
+        in each follower, would bound the run's periods per second on a small machine.
+        """
+        return "events" if self.timing.lockstep else self.EXECUTOR
+
     def __init__(self, name: str) -> None:
         """Read the follower timing and build the core objects (:meth:`build`)."""
         super().__init__(name)

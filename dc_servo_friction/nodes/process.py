@@ -5,7 +5,8 @@
   own loop with ``spin_once(timeout)`` because in this rclpy it ignores SIGINT. The EventsExecutor
   queues one event per arriving message without a bound, so a process that cannot keep up grows
   without limit; the followers (model, reference) therefore use the wait-set SingleThreadedExecutor
-  (``EXECUTOR = "waitset"``), whose only backlog is the bounded DDS history.
+  (``EXECUTOR = "waitset"``), whose only backlog is the bounded DDS history, in real time; in
+  lock-step, which is flow-controlled, the EventsExecutor too (``executor_kind``).
 * Signals: SIGINT/SIGTERM set a :class:`StopFlag` (rclpy's own handler is disabled), the loop ends,
   the node prints its timing statistics and the process exits 0.
 * Bounded shutdown: from the stop request (the recorder: from the closed bag) the node has
@@ -169,7 +170,7 @@ def run_nodes(
     """Process entry point of one node or several: init, build, loop, report, shut down; return the exit code.
 
     ``factories`` are (name, factory) in the order the nodes are built and their loops resumed
-    (nodes.host.run_loops). One node runs on its own executor kind (``ServoNode.EXECUTOR``); several
+    (nodes.host.run_loops). One node runs on its own executor kind (``ServoNode.executor_kind``); several
     (composition) share one EventsExecutor, and every thread of the process gets the highest
     ``timing.rt_priority`` among them. Errors are printed prefixed by ``label`` (and the node's name).
     Only for a process of its own: once the nodes have run, the process ends with the returned code
@@ -198,7 +199,7 @@ def run_nodes(
         from_stop = all(n.WATCHDOG_FROM_STOP for n in nodes)
         if from_stop:
             stop.watchdog_s = stop_timeout
-        executor = make_executor(nodes[0].EXECUTOR if len(nodes) == 1 else "events")
+        executor = make_executor(nodes[0].executor_kind() if len(nodes) == 1 else "events")
         for n in nodes:
             executor.add_node(n)
         apply_rt_priority(max(nodes, key=lambda n: n.timing.rt_priority))

@@ -80,6 +80,11 @@ def test_composed_realtime_run_keeps_every_sample_and_each_node_reports(tmp_path
     stamps = np.round(run.signals["t"] * 250.0).astype(int)
     got = np.unique(stamps[(stamps >= 0) & (stamps < n)])
     assert got.size >= n - unpublished, f"{got.size} of {n} drive samples in the bag, {unpublished} unpublished"
+    # Every hosted node's diagnostics reach the bag (the drive publishes them in a period's slack), each
+    # naming the nodes whose process CPU it reports.
+    shared = {d.name: d.values.get(PROCESS_NODES_KEY) for d in run.diagnostics}
+    for name in COMPOSABLE_NODES:
+        assert shared.get(f"/{name}") == " ".join(COMPOSABLE_NODES), (name, sorted(shared))
     rms = float(np.sqrt(np.nanmean(run.signals["error"][:n] ** 2)))
     offline = simulate(Config.from_values({**values, "timing.mode": "realtime"})).signals["error"]
     expected = float(np.sqrt(np.mean(offline**2)))
