@@ -16,7 +16,8 @@ Rows, one after the other in one run (the machine is shared: compare within a ru
 Each `dc-servo run` runs in a domain of its own with ros_env(force_localhost=True); its figures come from
 ``dc-servo analyze --json`` of its bag: ``loop.in_time_fraction``, the state -> command latency, the
 samples missing from the bag (the recorder's ``missing_samples``), skipped periods and, in lock-step, the
-drive's periods per wall second. Prints a Markdown table and writes ``--json``.
+drive's periods per wall second. Before each row, the seconds a fixed pure-Python loop takes (the shared
+machine's speed changes by about 3x within minutes). Prints a Markdown table and writes ``--json``.
 """
 
 from __future__ import annotations
@@ -36,6 +37,15 @@ from dc_servo_friction.rosenv import private_domain_id, ros_env
 HERE = Path(__file__).resolve().parent
 #: A busy loop beside the nodes (as bench_stop.py's).
 HOG = "import time\nend = time.monotonic() + 600\nwhile time.monotonic() < end:\n    pass"
+
+
+def python_speed_s() -> float:
+    """Seconds a fixed pure-Python loop takes now: the machine's speed before a row (it varies, shared)."""
+    started = time.perf_counter()
+    total = 0
+    for i in range(3_000_000):
+        total += i
+    return round(time.perf_counter() - started, 3)
 
 
 def _env() -> dict[str, str]:
@@ -130,7 +140,8 @@ def rows(args: argparse.Namespace) -> list[dict[str, Any]]:
             plan.append((label, cmd, lambda a=(layout, timing, dur, rate, prio, hog): servo_run(tmp, *a)))
         out = []
         for label, cmd, measure in plan:
-            result = measure()
+            speed = python_speed_s()
+            result = {**measure(), "python_loop_s": speed}
             print(f"[bench_layout] {label}: {result}", file=sys.stderr, flush=True)
             out.append({"label": label, "command": cmd, **result})
     return out
@@ -143,13 +154,15 @@ def _ms(v: Any) -> str:
 def table(results: list[dict[str, Any]]) -> str:
     """The Markdown table of the rows."""
     lines = [
-        "| setting | command | in time | round trip / latency p50 / p99 [ms] | missing | lock-step periods / s |",
-        "|---|---|---|---|---|---|",
+        "| setting | command | in time | round trip / latency p50 / p99 [ms] | missing | lock-step periods / s "
+        "| Python loop before [s] |",
+        "|---|---|---|---|---|---|---|",
     ]
     for r in results:
         if "error" in r:
-            lines.append(f"| {r['label']} | `{r['command']}` | failed: {r['error']} | | | |")
+            lines.append(f"| {r['label']} | `{r['command']}` | failed: {r['error']} | | | | |")
             continue
+        speed = f"{r['python_loop_s']:.2f}" if "python_loop_s" in r else "-"
         lock = "lock-step" in r["label"]
         p50 = r.get("rtt_p50_ms", r.get("latency_p50_ms"))
         p99 = r.get("rtt_p99_ms", r.get("latency_p99_ms"))
@@ -161,7 +174,7 @@ def table(results: list[dict[str, Any]]) -> str:
         rate = f"{r['periods_per_s']:.0f}" if lock else "-"
         lines.append(
             f"| {r['label']} | `{r['command']}` | {in_time} | {'-' if lock else _ms(p50) + ' / ' + _ms(p99)} | "
-            f"{missing} | {rate} |"
+            f"{missing} | {rate} | {speed} |"
         )
     return "\n".join(lines) + "\n"
 

@@ -230,7 +230,7 @@ def _layout_rows() -> list[str]:
     lines = []
     for r in results:
         if "error" in r:
-            lines.append(f"| {r['label']} (bench_layout.py) | failed | | |")
+            lines.append(f"| {r['label']} (bench_layout.py, one run) | failed | | |")
             continue
         target = next(((t, ok) for start, t, ok in LAYOUT_TARGETS if r["label"].startswith(start)), None)
         if "lock-step" in r["label"]:
@@ -242,8 +242,8 @@ def _layout_rows() -> list[str]:
                 f"{100 * r['in_time_fraction']:.1f} % in time, latency p99 {r['latency_p99_ms']:.2f} ms, "
                 f"{r['missing_samples']} samples missing"
             )
-        verdict = "" if target is None else _verdict(target[1](r, base))
-        lines.append(f"| {r['label']} (bench_layout.py) | {got} | {'' if target is None else target[0]} | {verdict} |")
+        goal, verdict = ("", "") if target is None else (target[0], _verdict(target[1](r, base)))
+        lines.append(f"| {r['label']} (bench_layout.py, one run) | {got} | {goal} | {verdict} |")
     return lines
 
 
