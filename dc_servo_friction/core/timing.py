@@ -206,6 +206,10 @@ class CommandLatch:
         self.newest_k, self.newest_voltage = k, voltage
         return True
 
+    def answered(self, k: int) -> bool:
+        """True once a command answering sample ``k`` (or a later one) has arrived."""
+        return self.newest_k is not None and self.newest_k >= k
+
     def reset(self) -> None:
         """Forget the stored command (drive restart)."""
         self.newest_k, self.newest_voltage = None, 0.0

@@ -398,7 +398,7 @@ class DriveNode(ServoNode):
             while True:
                 now = time.monotonic_ns()
                 rem = deadline - now
-                if chores >= 0 and (rem < late_work_ns or (self.latch.newest_k or -1) >= chores):
+                if chores >= 0 and (rem < late_work_ns or self.latch.answered(chores)):
                     self._publish_friction(chores)
                     chores = -1
                     self._housekeeping(now)
@@ -417,7 +417,7 @@ class DriveNode(ServoNode):
                     # Its answer (or a quarter period) before the next: the controller's keep-last reader
                     # takes each one, and the catch-up converges (each late sample costs < dt / 4).
                     until = time.monotonic_ns() + catch_up_ns
-                    while (self.latch.newest_k or -1) < k and time.monotonic_ns() < until:
+                    while not self.latch.answered(k) and time.monotonic_ns() < until:
                         yield POLL
                 k += 1
             if skip:

@@ -51,3 +51,14 @@ def test_its_lines_name_the_fraction_the_threshold_and_the_remedies() -> None:
     _feed(guard, window, [True] * 500)
     assert not guard.active
     assert guard.line(9, window, ()).startswith("leaving the degraded state at sample 9: 100.0 %")
+
+
+def test_the_latch_says_when_a_sample_is_answered() -> None:
+    from dc_servo_friction.core.timing import CommandLatch
+
+    latch = CommandLatch(0.001, 0.05)
+    assert not latch.answered(0)
+    assert latch.offer(0, 1.0)
+    assert latch.answered(0) and not latch.answered(1)  # sample 0 counts (not falsy)
+    assert latch.offer(3, 1.0)
+    assert latch.answered(2) and latch.answered(3) and not latch.answered(4)
