@@ -19,7 +19,7 @@ from dc_servo_friction.cli.common import CliError
 SUBCOMMANDS: tuple[tuple[str, str], ...] = (
     ("simulate", "run the closed loop offline in one process and write its bag and metrics"),
     ("sweep", "run the offline engine over grids and random samples of parameters; one table row per run"),
-    ("run", "spawn the five ROS nodes (no launch file), record a bag and print its analysis"),
+    ("run", "run the five ROS nodes (no launch file; the loop nodes composed), record a bag and print its analysis"),
     ("analyze", "metrics, comparison table and plots of recorded bags"),
     ("replay", "recompute the controller's commands from a bag and compare with the recorded ones"),
     ("play", "republish a bag's topics with their recorded timing"),

@@ -1,23 +1,24 @@
-"""`dc-servo run`: the five ROS nodes as separate OS processes, without a launch file.
+"""`dc-servo run`: the ROS nodes as OS processes, without a launch file.
 
-A thin command over :class:`dc_servo_friction.system.ServoSystem`: it spawns ``recorder``,
-``model``, ``controller``, ``reference`` and ``drive`` (the executables `ros2 run` finds: the
-console scripts next to this Python, else ``python -m dc_servo_friction.nodes.<name>``) with one
-parameter file written into the run's directory (every schema value of this run, in ROS params-file
-form), in an isolated ROS domain on loopback (``ROS_DOMAIN_ID`` and
+A thin command over :class:`dc_servo_friction.system.ServoSystem`. ``--layout composed`` (the default)
+starts the container ``servo`` with ``drive``, ``controller``, ``model`` and ``reference`` in one process,
+and the ``recorder`` in its own; ``--layout processes`` starts one process per node (the executables
+`ros2 run` finds: the console scripts next to this Python, else ``python -m dc_servo_friction.nodes.<name>``).
+Every process gets one parameter file written into the run's directory (every schema value of this run,
+in ROS params-file form), in an isolated ROS domain on loopback (``ROS_DOMAIN_ID`` and
 ``ROS_AUTOMATIC_DISCOVERY_RANGE`` are kept if set). The drive waits until all its subscribers are
-matched, so sample 0 reaches everyone. The run ends when the reference node exits 0 after its last
-sample ("reference done"); then the drive, controller, model and last the recorder (so it writes
-everything) get SIGINT, one at a time, each escalated to SIGTERM and SIGKILL on timeouts
-(:mod:`dc_servo_friction.system.stop` says why one at a time). Every exit code is checked.
+matched, so sample 0 reaches everyone. The run ends when the reference node has sent its last sample
+("reference done"); then the loop's processes and last the recorder (so it writes everything) get
+SIGINT, one at a time, each escalated to SIGTERM and SIGKILL on timeouts (:mod:`dc_servo_friction.system.stop`
+says why one at a time). Every exit code is checked.
 
-The nodes run in a process group of their own, so a Ctrl-C in the terminal reaches only
+The processes run in a process group of their own, so a Ctrl-C in the terminal reaches only
 `dc-servo run`, which then stops them in the same order (SIGTERM is handled the same way); a
-node whose supervisor dies gets SIGTERM from the kernel (:mod:`dc_servo_friction.system.process`).
-If a node exits before the reference is done, the others are stopped at once, one at a time, the
-bag is kept, and the run names the node and its exit code and exits 1. Each node's output (stdout
-and stderr) goes to ``<out>/logs/<node>.log``; the tail of a failed node's log is printed. At the
-end the bag's analysis is printed (dc-servo analyze).
+process whose supervisor dies gets SIGTERM from the kernel (:mod:`dc_servo_friction.system.process`).
+If a process exits before the reference is done, the others are stopped at once, one at a time, the
+bag is kept, and the run names it (and its nodes) and its exit code and exits 1. Each process's output
+(stdout and stderr) goes to ``<out>/logs/<process>.log`` (``servo.log`` for the composed loop nodes); the
+tail of a failed one's log is printed. At the end the bag's analysis is printed (dc-servo analyze).
 """
 
 from __future__ import annotations
