@@ -38,12 +38,9 @@ class LateGuard:
         self.min_in_time = min_in_time
         self.active = False
 
-    def update(self, window: InTimeWindow, size: int) -> bool | None:
-        """Take the window's fraction after a tick; return the new state when it changed, else None.
-
-        ``size`` is the window's length in ticks (one second).
-        """
-        if self.min_in_time <= 0.0 or window.filled < MIN_FILL * size:
+    def update(self, window: InTimeWindow) -> bool | None:
+        """Take the window's fraction after a tick; return the new state when it changed, else None."""
+        if self.min_in_time <= 0.0 or window.filled < MIN_FILL * window.size:
             return None
         f = window.fraction
         if not self.active and f < self.min_in_time:

@@ -154,6 +154,11 @@ class InTimeWindow:
         self._i = (i + 1) % len(ring)
 
     @property
+    def size(self) -> int:
+        """The window's length in ticks."""
+        return len(self._ring)
+
+    @property
     def filled(self) -> int:
         """Ticks in the window."""
         return self._filled

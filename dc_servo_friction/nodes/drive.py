@@ -208,7 +208,7 @@ class DriveNode(ServoNode):
         self.counters[tick_key(verdict)] += 1
         if verdict is not Verdict.START:
             self.in_time.add(verdict is Verdict.IN_TIME)
-            if not self.lockstep and self.late.update(self.in_time, self._window) is not None:
+            if not self.lockstep and self.late.update(self.in_time) is not None:
                 line = self.late.line(k, self.in_time, self._advice)
                 if self.late.active:  # one call site per severity (rclpy's logger requires it)
                     self.get_logger().error(line)

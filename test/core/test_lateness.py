@@ -12,7 +12,7 @@ def _feed(guard: LateGuard, window: InTimeWindow, ticks: list[bool]) -> list[boo
     out = []
     for t in ticks:
         window.add(t)
-        out.append(guard.update(window, N))
+        out.append(guard.update(window))
     return out
 
 
@@ -26,7 +26,7 @@ def test_it_degrades_below_the_threshold_and_resumes_only_at_the_margin_above() 
     while guard.active:
         window.add(True)
         fractions.append(window.fraction)
-        guard.update(window, N)
+        guard.update(window)
         assert len(fractions) < 10 * N
     assert fractions[-1] >= 0.9 + RESUME_MARGIN > fractions[-2], fractions[-3:]
 
