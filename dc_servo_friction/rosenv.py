@@ -20,8 +20,12 @@ lasting memory behind (docs/faults.md).
 
 from __future__ import annotations
 
+import fcntl
+import ipaddress
 import itertools
 import os
+import socket
+import struct
 from collections.abc import Mapping, MutableMapping
 from pathlib import Path
 
@@ -151,3 +155,53 @@ def ros_env(
     elif not env.get("ROS_DOMAIN_ID"):
         env["ROS_DOMAIN_ID"] = str(pick_domain_id())
     return env
+
+
+#: ioctl requests and interface flags of Linux (<linux/sockios.h>, <net/if.h>).
+_SIOCGIFFLAGS, _SIOCGIFADDR = 0x8913, 0x8915
+_IFF_LOOPBACK, _IFF_RUNNING = 0x8, 0x40
+
+
+def running_ipv4_interfaces() -> list[str]:
+    """Names of this network namespace's interfaces that Fast DDS would use now: running, not loopback, IPv4.
+
+    Fast DDS lists the interfaces once, when a participant is created, and skips those that are not
+    running (no carrier yet); it does not look again, so a participant created before the link came up
+    is reachable on loopback only. Empty where the interfaces cannot be read (not Linux).
+    """
+    names = []
+    try:
+        interfaces = socket.if_nameindex()
+    except OSError:
+        return []
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+        for _, name in interfaces:
+            request = struct.pack("16s16x", name.encode()[:15])
+            try:
+                (flags,) = struct.unpack_from("H", fcntl.ioctl(sock.fileno(), _SIOCGIFFLAGS, request), 16)
+                fcntl.ioctl(sock.fileno(), _SIOCGIFADDR, request)  # fails without an IPv4 address
+            except OSError:
+                continue
+            if flags & _IFF_RUNNING and not flags & _IFF_LOOPBACK:
+                names.append(name)
+    return names
+
+
+def static_peers_warning(env: Mapping[str, str]) -> str | None:
+    """A warning if ``ROS_STATIC_PEERS`` names another host but no interface could reach it yet, else None."""
+    peers = [p.strip() for p in env.get("ROS_STATIC_PEERS", "").split(";") if p.strip()]
+
+    def is_loopback(peer: str) -> bool:
+        try:
+            return ipaddress.ip_address(peer).is_loopback
+        except ValueError:
+            return peer == "localhost"
+
+    remote = [p for p in peers if not is_loopback(p)]
+    if not remote or running_ipv4_interfaces():
+        return None
+    return (
+        f"ROS_STATIC_PEERS names {', '.join(remote)}, but no network interface here is up with an IPv4 address: "
+        "Fast DDS lists the interfaces once, at start, so this process will be reachable on loopback only; "
+        "start it after the link is up"
+    )

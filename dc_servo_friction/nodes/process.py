@@ -39,7 +39,7 @@ from dc_servo_friction.core.schema import ConfigError
 from dc_servo_friction.nodes.base import ServoNode
 from dc_servo_friction.nodes.host import run_loops
 from dc_servo_friction.nodes.teardown import exit_after
-from dc_servo_friction.rosenv import SUPERVISOR_ENV, apply_network_defaults, claim_process
+from dc_servo_friction.rosenv import SUPERVISOR_ENV, apply_network_defaults, claim_process, static_peers_warning
 
 #: Exit code of a node refused because of a bad parameter (as the CLI), or next to another system (nodes.twins).
 EXIT_CONFIG = 2
@@ -181,6 +181,9 @@ def run_nodes(
     stop = StopFlag()
     claim_process()
     apply_network_defaults()
+    warning = static_peers_warning(os.environ)
+    if warning is not None:
+        print(f"{label}: warning: {warning}", file=sys.stderr, flush=True)
     return_large_blocks()
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     signal.signal(signal.SIGINT, stop.set)

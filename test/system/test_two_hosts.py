@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import os
 import shutil
+import signal
 import subprocess
 from collections.abc import Iterator
 from dataclasses import dataclass, field
@@ -26,6 +27,7 @@ from dc_servo_friction.bag.align import read_bag
 from dc_servo_friction.core.engine import simulate
 from dc_servo_friction.core.params import Config
 from dc_servo_friction.rosenv import private_domain_id as fresh_domain
+from dc_servo_friction.system.plan import node_command
 
 #: Which host runs which node.
 HOST_OF = {"drive": 0, "recorder": 0, "controller": 1, "model": 1, "reference": 1}
@@ -43,23 +45,29 @@ class TwoHosts:
     addresses: tuple[str, str]
 
 
-#: Opt-in: Fast DDS static-peer discovery between two namespaces of one machine does not match reliably
-#: when one side starts seconds before the other (measured: docs/ros-native.md, "Two machines").
-OPT_IN = "DC_SERVO_TWO_HOSTS"
+def _wait_link_up(netns: str, dev: str, timeout_s: float = 10.0) -> None:
+    """Wait until ``dev`` in ``netns`` is operationally up (carrier on both ends of the pair).
+
+    Fast DDS lists the interfaces once, when a participant is created, and skips those not running
+    yet; a node started in the moment after ``ip link set up`` would be reachable on loopback only.
+    """
+    wait_until(lambda: "state UP" in _ip("-n", netns, "-o", "link", "show", "dev", dev).stdout, timeout_s, f"{dev} up")
+
+
+def _namespace_or_skip(name: str, created: list[str]) -> None:
+    if shutil.which("ip") is None:
+        pytest.skip("no 'ip' command (iproute2): cannot create network namespaces")
+    if os.geteuid() != 0:
+        pytest.skip("network namespaces need root")
+    done = _ip("netns", "add", name)
+    if done.returncode != 0:
+        pytest.skip(f"cannot create a network namespace: {done.stderr.strip()}")
+    created.append(name)
 
 
 @pytest.fixture
 def two_hosts() -> Iterator[TwoHosts]:
     """Create two namespaces joined by a veth pair; remove both afterwards (the pair goes with them)."""
-    if os.environ.get(OPT_IN) != "1":
-        pytest.skip(
-            f"two-namespace runs only with {OPT_IN}=1: Fast DDS static-peer discovery between namespaces of one "
-            "machine is unreliable when one side starts seconds earlier (docs/ros-native.md)"
-        )
-    if shutil.which("ip") is None:
-        pytest.skip("no 'ip' command (iproute2): cannot create network namespaces")
-    if os.geteuid() != 0:
-        pytest.skip("network namespaces need root")
     tag = os.getpid() % 100000
     netns = (f"dcs{tag}a", f"dcs{tag}b")
     subnet = 18 + tag % 2  # 198.18.0.0/15: two /16s
@@ -68,10 +76,7 @@ def two_hosts() -> Iterator[TwoHosts]:
     created: list[str] = []
     try:
         for ns in netns:
-            done = _ip("netns", "add", ns)
-            if done.returncode != 0:
-                pytest.skip(f"cannot create a network namespace: {done.stderr.strip()}")
-            created.append(ns)
+            _namespace_or_skip(ns, created)
         veth = (f"v{tag}a", f"v{tag}b")
         steps = [
             ("link", "add", veth[0], "netns", netns[0], "type", "veth", "peer", "name", veth[1], "netns", netns[1])
@@ -86,6 +91,8 @@ def two_hosts() -> Iterator[TwoHosts]:
             done = _ip(*step)
             if done.returncode != 0:
                 pytest.skip(f"cannot set up the veth pair (ip {' '.join(step)}): {done.stderr.strip()}")
+        for ns, dev in zip(netns, veth, strict=True):
+            _wait_link_up(ns, dev)
         yield TwoHosts(netns, addresses)
     finally:
         for ns in created:
@@ -175,3 +182,30 @@ def test_realtime_across_two_hosts_closes_the_loop(two_hosts: TwoHosts, tmp_path
     # that the controller's commands cross the veth pair and move the drive after the reference does not.
     assert drive["counters"]["ticks_in_time"] > 0, drive["counters"]
     assert np.nanmax(error) < 0.5 * amplitude, "the loop did not follow the reference"
+
+
+def test_a_node_started_before_its_link_is_up_says_so(tmp_path: Path) -> None:
+    """A namespace with loopback only, as a machine at boot: the node warns that it is reachable on loopback only."""
+    created: list[str] = []
+    ns = f"dcs{os.getpid() % 100000}c"
+    try:
+        _namespace_or_skip(ns, created)
+        _ip("-n", ns, "link", "set", "lo", "up")
+        cluster = Cluster(fresh_domain(), tmp_path)
+        env = {**cluster.env, "ROS_STATIC_PEERS": "198.18.0.1;198.18.0.2"}
+        err = tmp_path / "drive.err"
+        with err.open("wb") as sink:
+            proc = subprocess.Popen(
+                ["ip", "netns", "exec", ns, *node_command("drive")], env=env, stdout=subprocess.DEVNULL, stderr=sink
+            )
+            try:
+                wait_until(lambda: "warning" in err.read_text() or proc.poll() is not None, 60.0, "the warning")
+            finally:
+                proc.send_signal(signal.SIGINT)
+                proc.wait(timeout=30.0)
+        text = err.read_text()
+        assert "drive: warning: ROS_STATIC_PEERS names 198.18.0.1, 198.18.0.2" in text, text
+        assert "reachable on loopback only" in text, text
+    finally:
+        for name in created:
+            _ip("netns", "del", name)
