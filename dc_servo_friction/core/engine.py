@@ -36,7 +36,7 @@ from dc_servo_friction.core.names import ENGINE_BACKENDS
 from dc_servo_friction.core.noload import NoLoadLoop
 from dc_servo_friction.core.params import Config, FrictionParams
 from dc_servo_friction.core.reference import Trajectory, sample
-from dc_servo_friction.core.schedule import GainDecision, schedule_gain
+from dc_servo_friction.core.schedule import GainDecision, gain_possible, requested_gain, schedule_gain, scheduled_kp
 
 #: Names and units of the recorded signals (one value per sample).
 SIGNALS: dict[str, str] = {
@@ -90,6 +90,7 @@ def gain_for(config: Config) -> GainDecision:
     return guard(config, _schedule_gain(config.nominal_drive, config.control, scale_of(config)))
 
 
+@functools.lru_cache(maxsize=64)
 def decision_inputs(config: Config) -> tuple[Config, float]:
     """What :func:`gain_for`'s gain, filter and loop check depend on: the loop and the scheduled Kp [V/rad].
 
@@ -99,7 +100,17 @@ def decision_inputs(config: Config) -> tuple[Config, float]:
     Raises:
         ConfigError: The schedule refuses the gain (``control.stability_policy = refuse``).
     """
-    return loop_key(config), _schedule_gain(config.nominal_drive, config.control, scale_of(config)).kp
+    return loop_key(config), scheduled_kp(config.nominal_drive, config.control, scale_of(config))
+
+
+def positive_gain(config: Config) -> bool:
+    """Whether :func:`decision_inputs`' scheduled Kp is positive, without the margin search of a new loop.
+
+    A live change of the loop asks this inside its callback (the one refusal that cannot wait); the
+    search and the whole-loop check then run off the loop (nodes.offloop).
+    """
+    positive_request = requested_gain(config.control, scale_of(config)) > 0.0
+    return positive_request and gain_possible(config.nominal_drive, config.control)
 
 
 # The margin search costs far more than a compiled run; sweeps and mode comparisons repeat it with

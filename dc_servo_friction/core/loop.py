@@ -42,7 +42,7 @@ from dc_servo_friction.core.params import (
     FrictionParams,
     ReferenceParams,
 )
-from dc_servo_friction.core.schedule import frequency_grid, response_margins, without_gain_choice
+from dc_servo_friction.core.schedule import frequency_grid, horner, response_margins, without_gain_choice
 
 #: Load-torque regimes of the linear check.
 REGIMES = ("free", "presliding")
@@ -251,14 +251,6 @@ def loop_matrices(
     return a, b, out
 
 
-def _horner(coefficients: list[float], z: complex) -> complex:
-    """The polynomial (highest power first) at one complex z, by Horner's rule in the order np.polyval uses."""
-    acc = 0j
-    for c in coefficients:
-        acc = acc * z + c
-    return acc
-
-
 def _margins_of(a: np.ndarray, closed_poles: np.ndarray, dt_s: float) -> tuple[float, float]:
     """(GM [dB], PM [deg]) of the loop (A, B, C) closed by v = u (positive feedback of C X).
 
@@ -277,7 +269,7 @@ def _margins_of(a: np.ndarray, closed_poles: np.ndarray, dt_s: float) -> tuple[f
 
     def at(w: float) -> complex:
         z = complex(math.cos(w * dt_s), math.sin(w * dt_s))
-        return _horner(num_l, z) / _horner(den_l, z)
+        return horner(num_l, z) / horner(den_l, z)
 
     gm, pm, _ = response_margins(gain, frequency_grid(dt_s, coarse=True), at)
     return gm, pm
@@ -354,8 +346,9 @@ def nominal_ok(config: Config, kp: float, tau_q: float) -> bool:
     return _case_meets(config, config.nominal_drive, "free", kp, tau_q, "nominal", first=True)
 
 
+@lru_cache(maxsize=64)
 def loop_key(config: Config) -> Config:
-    """The part of config the loop depends on: the caches' key.
+    """The part of config the loop depends on: the caches' key (cached: a live set compares two in its callback).
 
     Reset to their defaults: the reference and the analysis, the gain choice (the schedule's fields but
     ``control.stability_policy``), the drive's limits, external torque and sub-steps, the friction's Fc,

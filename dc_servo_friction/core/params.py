@@ -225,6 +225,21 @@ class Config:
         built: dict[str, Any] = {f.name: _group_class(f)(**groups[f.name]) for f in fields(Config)}
         return Config(**built)
 
+    def with_values(self, changes: Mapping[str, Value]) -> Config:
+        """This configuration with some dotted keys changed (validated, as :meth:`from_values` would).
+
+        Only the groups of the changed keys are built again, with their checks: a live parameter set
+        costs a fraction of a whole :meth:`from_values`. Node-only keys (``timing.*``) are ignored.
+        """
+        known = {f.name for f in fields(Config)}
+        by_group: dict[str, dict[str, object]] = {}
+        for key, value in changes.items():
+            group, _, name = key.partition(".")
+            if group in known:
+                checked = validate_value(key, value)
+                by_group.setdefault(group, {})[name] = tuple(checked) if isinstance(checked, list) else checked
+        return replace(self, **{g: replace(getattr(self, g), **kw) for g, kw in by_group.items()})
+
     def to_values(self) -> dict[str, Value]:
         """Return the dotted-key form (the inverse of :meth:`from_values`)."""
         out: dict[str, Value] = {}

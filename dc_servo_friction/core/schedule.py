@@ -22,7 +22,7 @@ import functools
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from scipy import optimize, signal
@@ -85,15 +85,29 @@ class Margins:
         return self.max_pole_radius < 1.0
 
 
+@functools.lru_cache(maxsize=32)
 def frequency_grid(dt_s: float, *, coarse: bool = False) -> np.ndarray:
-    """Frequencies [rad/s] from 1e-3 rad/s to Nyquist for the margin search (``coarse``: a quarter of them)."""
+    """Frequencies [rad/s] from 1e-3 rad/s to Nyquist for the margin search (``coarse``: a quarter of them).
+
+    Cached per rate, and read-only: every loop of one rate shares it.
+    """
     nyquist = math.pi / dt_s
     n_log, n_lin = (1000, 501) if coarse else (4000, 2001)
     # Log spacing for the crossover, plus a fine linear band up to and including Nyquist, where folded
     # poles can make the phase cross -180 deg again.
-    return np.unique(
+    grid = np.unique(
         np.concatenate([np.logspace(-3.0, math.log10(nyquist), n_log), np.linspace(0.9 * nyquist, nyquist, n_lin)])
     )
+    grid.flags.writeable = False
+    return grid
+
+
+def horner(coefficients: list[float], z: complex) -> complex:
+    """The polynomial (highest power first) at one complex z, by Horner's rule in the order np.polyval uses."""
+    acc = 0j
+    for c in coefficients:
+        acc = acc * z + c
+    return acc
 
 
 def negative_real_crossings(at: Callable[[float], complex], w: np.ndarray, resp: np.ndarray) -> tuple[float, ...]:
@@ -226,19 +240,34 @@ def margins(kp: float, drive: DriveParams, control: ControlParams) -> Margins:
     return _unit_loop(drive, control).margins(kp)
 
 
+#: The smallest gain [V/rad] :func:`max_gain` tries: if it fails the margins, no positive gain is allowed.
+MIN_GAIN = 1.0e-6
+
+
+def _meets(loop: UnitLoop, kp: float, control: ControlParams) -> bool:
+    """Whether the loop at gain ``kp`` is stable and meets the required gain and phase margins."""
+    m = loop.margins(kp)
+    margins_met = m.gain_margin_db >= control.min_gain_margin_db and m.phase_margin_deg >= control.min_phase_margin_deg
+    return m.stable and margins_met
+
+
+def gain_possible(drive: DriveParams, control: ControlParams) -> bool:
+    """Whether the loop allows a positive gain (:func:`max_gain` > 0), without the search: one margin evaluation.
+
+    The loop's response is the one the search then scales (cached), so the search later costs no more.
+    """
+    loop = _loop_key(control)
+    return _meets(_unit_loop(drive, loop), MIN_GAIN, loop)
+
+
 def max_gain(drive: DriveParams, control: ControlParams) -> float:
     """Largest Kp [V/rad] meeting the required gain and phase margins (and stable)."""
     loop = _unit_loop(drive, control)
 
     def ok(kp: float) -> bool:
-        m = loop.margins(kp)
-        return (
-            m.stable
-            and m.gain_margin_db >= control.min_gain_margin_db
-            and m.phase_margin_deg >= control.min_phase_margin_deg
-        )
+        return _meets(loop, kp, control)
 
-    lo, hi = 1.0e-6, 1.0
+    lo, hi = MIN_GAIN, 1.0
     if not ok(lo):
         return 0.0
     while ok(hi) and hi < 1.0e9:
@@ -258,10 +287,15 @@ _unit_loop = functools.lru_cache(maxsize=16)(UnitLoop.of)
 GAIN_CHOICE_FIELDS = ("Kp_schedule", "Kp", "Kp_xd", "Kp_table_xd", "Kp_table_gain", "stability_policy")
 
 
+@functools.cache
+def _gain_choice_defaults() -> dict[str, Any]:
+    defaults = ControlParams()
+    return {f: getattr(defaults, f) for f in GAIN_CHOICE_FIELDS}
+
+
 def without_gain_choice(control: ControlParams) -> ControlParams:
     """``control`` with the :data:`GAIN_CHOICE_FIELDS` at their defaults (equal for loops differing in gain only)."""
-    defaults = ControlParams()
-    return dataclasses.replace(control, **{f: getattr(defaults, f) for f in GAIN_CHOICE_FIELDS})
+    return dataclasses.replace(control, **_gain_choice_defaults())
 
 
 def _loop_key(control: ControlParams) -> ControlParams:
@@ -332,6 +366,32 @@ class GainDecision:
         return text
 
 
+def scheduled_kp(drive: DriveParams, control: ControlParams, scale_rad: float) -> float:
+    """The gain [V/rad] :func:`schedule_gain` decides, without the margins at it.
+
+    Once the loop's margin limit is cached this costs microseconds: a live set compares it
+    (core.engine.decision_inputs) inside its callback.
+
+    Raises:
+        ConfigError: the policy is ``refuse`` and the scheduled gain violates the margins.
+    """
+    req = requested_gain(control, scale_rad)
+    loop = _loop_key(control)
+    limit = _max_gain(drive, loop)
+    if req <= limit:
+        return req
+    if control.stability_policy == "refuse":
+        m = _margins(req, drive, loop)
+        msg = (
+            f"scheduled Kp = {req:.4g} V/rad for x_d = {scale_rad:g} rad violates the margins "
+            f"(GM {m.gain_margin_db:.1f} dB, PM {m.phase_margin_deg:.1f} deg; required "
+            f"{control.min_gain_margin_db:g} dB, {control.min_phase_margin_deg:g} deg): largest allowed Kp is "
+            f"{limit:.4g} V/rad (control.stability_policy = refuse)"
+        )
+        raise ConfigError(msg)
+    return limit
+
+
 @functools.lru_cache(maxsize=64)
 def schedule_gain(drive: DriveParams, control: ControlParams, scale_rad: float) -> GainDecision:
     """Schedule Kp for the reference scale and enforce the margins by ``control.stability_policy``.
@@ -342,18 +402,8 @@ def schedule_gain(drive: DriveParams, control: ControlParams, scale_rad: float) 
     Raises:
         ConfigError: the policy is ``refuse`` and the scheduled gain violates the margins.
     """
+    kp = scheduled_kp(drive, control, scale_rad)
     req = requested_gain(control, scale_rad)
     loop = _loop_key(control)
     limit = _max_gain(drive, loop)
-    if req <= limit:
-        return GainDecision(req, req, limit, False, _margins(req, drive, loop))
-    if control.stability_policy == "refuse":
-        m = _margins(req, drive, loop)
-        msg = (
-            f"scheduled Kp = {req:.4g} V/rad for x_d = {scale_rad:g} rad violates the margins "
-            f"(GM {m.gain_margin_db:.1f} dB, PM {m.phase_margin_deg:.1f} deg; required "
-            f"{control.min_gain_margin_db:g} dB, {control.min_phase_margin_deg:g} deg): largest allowed Kp is "
-            f"{limit:.4g} V/rad (control.stability_policy = refuse)"
-        )
-        raise ConfigError(msg)
-    return GainDecision(limit, req, limit, True, _margins(limit, drive, loop))
+    return GainDecision(kp, req, limit, kp < req, _margins(kp, drive, loop))

@@ -136,7 +136,7 @@ class ServoNode(Node):
             self._pending = None
             return SetParametersResult(successful=False, reason=why)
         try:
-            new, config = changed_values(self.values, params)
+            new, config = changed_values(self.values, params, self.config)
             self.check_values(config)
         except ConfigError as exc:
             self._pending = None

@@ -58,7 +58,7 @@ from dc_servo_friction.core.timing import NS_PER_S, Gate, StampGate, sample_of
 from dc_servo_friction.nodes.base import ServoNode
 from dc_servo_friction.nodes.host import BATCH, ONCE, Steps
 from dc_servo_friction.nodes.messages import check_joint_state, data_qos, joint_state, stamp_of, state_qos, time_ns
-from dc_servo_friction.nodes.offloop import accepted_for, off_loop, plan_check
+from dc_servo_friction.nodes.offloop import accepted_for, off_loop, plan_check, start_workers
 from dc_servo_friction.nodes.process import StopFlag, run_node
 
 #: Lock-step: how long [s] a fresh controller waits for sample 0 before it answers a later first sample.
@@ -81,6 +81,8 @@ class ControllerNode(ServoNode):
         """Build the core controller from the parameters and create the topics."""
         super().__init__("controller")
         self.lockstep = self.timing.lockstep
+        if not self.lockstep:
+            start_workers()  # a live set's check then queues without starting a thread (nodes.offloop)
         self.pub_cmd = self.data_publisher(JointState, "drive/command")
         self.pub_comp = self.data_publisher(JointState, "controller/compensation")
         self.follow_epoch()
@@ -152,17 +154,19 @@ class ControllerNode(ServoNode):
     def check_values(self, config: Config) -> None:
         """A runtime change must give a valid gain schedule and controller, as at start-up (kept for the apply).
 
-        A change of the gain decision's inputs in a running real-time loop is checked off the loop
-        where the check cannot refuse it (nodes.offloop.plan_check); otherwise here, and a failing
-        check refuses the set.
+        In a running real-time loop the change is prepared off the loop where that cannot refuse it
+        (nodes.offloop.plan_check); otherwise here, and a failing check refuses the set.
         """
         base = self._staged[0] if self._staged is not None else self._built_from
-        checked, off = plan_check(config, base, running=self.stepped_k >= 0, lockstep=self.lockstep)
+        lead, off = plan_check(config, base, running=self.stepped_k >= 0, lockstep=self.lockstep)
         if off:
             self._checked = (config, True, off_loop(lambda: self._prepare(config)))
             return
-        self._prepared = (config, *self._prepare(config))
-        self._checked = (config, checked, None)
+        if config == self._built_from:  # no experiment key changed (e.g. timing.*): the running core stays
+            self._prepared = (config, self.decision, self.ctrl)
+        else:
+            self._prepared = (config, *self._prepare(config))
+        self._checked = (config, lead, None)
 
     def apply_config(self, config: Config) -> None:
         """Rebuild the controller for a parameter change, from the change's sample (core.switch) on.

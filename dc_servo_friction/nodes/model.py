@@ -41,7 +41,7 @@ from dc_servo_friction.core.switch import switch_sample
 from dc_servo_friction.core.timing import stamp_ns
 from dc_servo_friction.nodes.follower import FollowerNode, shed_backlog
 from dc_servo_friction.nodes.messages import joint_state
-from dc_servo_friction.nodes.offloop import accepted_for, off_loop, plan_check
+from dc_servo_friction.nodes.offloop import accepted_for, off_loop, plan_check, start_workers
 from dc_servo_friction.nodes.process import run_node
 
 
@@ -56,6 +56,8 @@ class ModelNode(FollowerNode):
         self._state_msg = joint_state()
         self._cmd_msg = joint_state()
         self.lead = self.timing.model_lead
+        if not self.timing.lockstep:
+            start_workers()  # a live set's check then queues without starting a thread (nodes.offloop)
         #: A change, the sample it applies from (core.switch), whether it needs a whole-loop check, and
         #: that check off the loop (nodes.offloop; None: done in the set), until that sample is computed.
         self._staged: tuple[Config, int, bool, Future[GainDecision] | None] | None = None
@@ -74,12 +76,12 @@ class ModelNode(FollowerNode):
     def check_values(self, config: Config) -> None:
         """A runtime change must also give a valid gain schedule (as the controller checks it: nodes.controller)."""
         base = self._staged[0] if self._staged is not None else self.loop_config
-        checked, off = plan_check(config, base, running=self.last_k >= 0, lockstep=self.timing.lockstep)
+        lead, off = plan_check(config, base, running=self.last_k >= 0, lockstep=self.timing.lockstep)
         if off:
             self._checked = (config, True, off_loop(lambda: gain_for(config)))
             return
         gain_for(config)
-        self._checked = (config, checked, None)
+        self._checked = (config, lead, None)
 
     def apply_config(self, config: Config) -> None:
         """The no-load loop with the new values from the change's sample on (see the module docstring).

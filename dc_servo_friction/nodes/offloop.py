@@ -19,13 +19,15 @@ from __future__ import annotations
 import contextlib
 import math
 import os
+import queue
 import sys
 import threading
 from collections.abc import Callable
 from concurrent.futures import Future
 from typing import TypeVar
 
-from dc_servo_friction.core.engine import decision_inputs
+from dc_servo_friction.core.engine import decision_inputs, positive_gain
+from dc_servo_friction.core.loop import loop_key
 from dc_servo_friction.core.params import Config
 
 T = TypeVar("T")
@@ -51,44 +53,74 @@ def _interval(delta: int) -> None:
         sys.setswitchinterval(SWITCH_INTERVAL_S if _running > 0 else _default_interval)
 
 
-def off_loop(fn: Callable[[], T], name: str = "whole-loop check") -> Future[T]:
-    """Run ``fn()`` in a daemon thread that gives way to the loop; its Future holds the result or the exception."""
-    future: Future[T] = Future()
+#: Worker threads: the controller's and the model's checks of one change run side by side when composed.
+WORKERS = 2
+_jobs: queue.SimpleQueue[tuple[Callable[[], object], Future[object]]] = queue.SimpleQueue()
+_workers: list[threading.Thread] = []
 
-    def run() -> None:
-        _give_way()
-        _interval(+1)
+
+def start_workers() -> None:
+    """Start the worker threads now (a node does at its start), so that no set's callback waits for one to start.
+
+    Starting a thread waits until it runs, and the new thread keeps the GIL for a switch interval
+    (5 ms by default): milliseconds a set's callback would hold the loop.
+    """
+    with _lock:
+        while len(_workers) < WORKERS:
+            worker = threading.Thread(target=_work, name="whole-loop check", daemon=True)
+            worker.start()
+            _workers.append(worker)
+
+
+def _work() -> None:
+    while True:
+        fn, future = _jobs.get()
+        _give_way()  # each time: the process's real-time priority may have reached this thread since
         try:
             result = fn()
         except BaseException as exc:  # handed to whoever takes the result
+            _interval(-1)
             future.set_exception(exc)
         else:
-            future.set_result(result)
-        finally:
             _interval(-1)
+            future.set_result(result)
 
+
+def off_loop(fn: Callable[[], T]) -> Future[T]:
+    """Run ``fn()`` in a worker thread that gives way to the loop; its Future holds the result or the exception."""
+    future: Future[T] = Future()
     future.set_running_or_notify_cancel()
-    threading.Thread(target=run, name=name, daemon=True).start()
+    _interval(+1)  # before the job is queued: the worker hands the GIL over from its first instruction
+    start_workers()
+    _jobs.put((fn, future))  # type: ignore[arg-type]  # one queue for every result type
     return future
 
 
 def plan_check(config: Config, base: Config | None, *, running: bool, lockstep: bool) -> tuple[bool, bool]:
-    """(checked, off) for a live change from ``base`` to ``config``, the same on the controller and the model.
+    """(lead, off) for a live change from ``base`` to ``config``, the same on the controller and the model.
 
-    ``checked``: the gain decision's inputs change (core.engine.decision_inputs), so the change needs
-    a whole-loop check and applies :data:`~dc_servo_friction.core.switch.SWITCH_LEAD_S` after the set.
-    ``off``: that check runs off the loop: in a running real-time loop, under ``control.stability_policy
-    = clamp`` (the guard then cannot refuse), with a positive scheduled gain (the one refusal left, made
-    in the set). Otherwise it runs in the set's callback, and a failure refuses the set.
+    ``off``: the change is prepared off the loop (the gain decision, with its whole-loop check where the
+    decision's inputs changed, core.engine.decision_inputs; the controller's new core): in a running
+    real-time loop, under ``control.stability_policy = clamp`` (the guard then cannot refuse), with a
+    positive scheduled gain (the one refusal left, made in the set). Otherwise it is prepared in the
+    set's callback, and a failure refuses the set.
+    ``lead``: the change applies :data:`~dc_servo_friction.core.switch.SWITCH_LEAD_S` after the set, the
+    time the preparation has: where it runs off the loop, and where the decision's inputs change.
+    A change of no experiment key (``config == base``) needs neither.
 
     Raises:
         ConfigError: The schedule refuses the gain.
     """
-    inputs = decision_inputs(config)
-    checked = base is None or inputs != decision_inputs(base)
-    kp = inputs[1]
-    clamp = config.control.stability_policy == "clamp"
-    return checked, checked and running and not lockstep and clamp and kp > 0.0 and math.isfinite(kp)
+    if base is not None and config == base:
+        return False, False
+    may_go_off = running and not lockstep and config.control.stability_policy == "clamp"
+    if base is None or loop_key(config) != loop_key(base):
+        # A new loop: the search of its margin limit runs off the loop too; here only whether any positive
+        # gain meets the margins (one evaluation of its response), the one refusal that cannot wait.
+        return True, may_go_off and positive_gain(config)
+    kp = decision_inputs(config)[1]  # the loop's limit is known: microseconds
+    off = may_go_off and kp > 0.0 and math.isfinite(kp)
+    return off or kp != decision_inputs(base)[1], off
 
 
 def accepted_for(

@@ -93,10 +93,13 @@ def start_values(keys: Iterable[str], overrides: Mapping[str, Parameter]) -> dic
     return values
 
 
-def changed_values(values: Mapping[str, Value], params: Iterable[Parameter]) -> tuple[dict[str, Value], Config]:
+def changed_values(
+    values: Mapping[str, Value], params: Iterable[Parameter], config: Config | None = None
+) -> tuple[dict[str, Value], Config]:
     """``values`` with a runtime change applied, each value validated and the whole set checked.
 
-    Parameters the node does not hold are left to ROS (it refuses undeclared names).
+    Parameters the node does not hold are left to ROS (it refuses undeclared names). ``config``, the
+    Config of ``values``, lets only the changed groups be built again (:meth:`Config.with_values`).
 
     Returns:
         The new values and their Config (built once: the node applies it as it is).
@@ -105,11 +108,12 @@ def changed_values(values: Mapping[str, Value], params: Iterable[Parameter]) -> 
         ConfigError: A parameter is read-only or invalid, or the new set breaks a cross-field rule.
     """
     new = dict(values)
+    changes: dict[str, Value] = {}
     for p in params:
         if p.name not in new:
             continue
         if SPECS[p.name].read_only:
             msg = f"{p.name} is read-only"
             raise ConfigError(msg)
-        new[p.name] = validate_value(p.name, plain(p.value))
-    return new, Config.from_values(new)
+        new[p.name] = changes[p.name] = validate_value(p.name, plain(p.value))
+    return new, Config.from_values(new) if config is None else config.with_values(changes)

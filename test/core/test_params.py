@@ -6,7 +6,9 @@ value and the allowed range, so a user can fix the input without reading code.
 
 from __future__ import annotations
 
+import dataclasses
 import math
+import random
 from pathlib import Path
 
 import pytest
@@ -24,6 +26,7 @@ from dc_servo_friction.core.schema import (
     SCHEMA,
     SPECS,
     ConfigError,
+    Value,
     defaults,
     load_config_file,
     parse_set,
@@ -359,3 +362,31 @@ def test_every_period_check_is_the_one_check() -> None:
         assert "math.isfinite(dt_s)" not in inspect.getsource(module), module.__name__
     with pytest.raises(ValueError, match="dt_s = nan"):
         kernel.check_period(math.nan)
+
+
+def test_with_values_builds_what_from_values_builds_or_refuses_alike() -> None:
+    """A live set rebuilds only the changed groups (Config.with_values); the result is from_values' own."""
+    rng = random.Random(3)
+    base_values = defaults()
+    base = Config.from_values(base_values)
+    groups = {f.name for f in dataclasses.fields(Config)}
+    keys = [k for k, s in SPECS.items() if k.partition(".")[0] in groups and type(s.default) is float]
+    built = refused = 0
+    for _ in range(300):
+        changes: dict[str, Value] = {
+            k: float(str(base_values[k])) * rng.choice([0.5, 0.9, 1.1, 2.0, -1.0, 0.0])
+            for k in rng.sample(keys, rng.randint(1, 3))
+        }
+        try:
+            whole = Config.from_values({**base_values, **changes})
+        except ConfigError as exc:
+            refused += 1
+            with pytest.raises(ConfigError) as caught:
+                base.with_values(changes)
+            if len(changes) == 1:  # several bad keys: each names the first it checks
+                assert str(caught.value) == str(exc)
+            continue
+        built += 1
+        assert base.with_values(changes) == whole
+    assert built > 50 and refused > 50, (built, refused)
+    assert base.with_values({"timing.command_timeout": 0.5}) == base  # node-only keys are not the experiment's

@@ -319,8 +319,9 @@ def test_a_live_set_applies_from_one_sample_on_the_controller_and_the_model_and_
 ) -> None:
     """``ros2 param set /controller KEY VALUE``: both switch at the same sample (core.switch), give or take one.
 
-    The whole-loop check runs off the loop (nodes.offloop), so the drive never waits for a command meanwhile:
-    before, a check longer than timing.command_timeout (50 ms) put it in its safe state.
+    The change is prepared off the loop (nodes.offloop), so the drive never waits for a command meanwhile:
+    before, a check longer than timing.command_timeout (50 ms) put it in its safe state, and a gain set that
+    needed no check still cost a deadline or three (the new controller, built in the callback).
     """
     from rclpy.parameter import Parameter
     from rclpy.parameter_client import AsyncParameterClient
@@ -333,6 +334,7 @@ def test_a_live_set_applies_from_one_sample_on_the_controller_and_the_model_and_
         client = AsyncParameterClient(probe.node, "controller")
         probe.wait_for(client.services_are_ready, WAIT_S, "the controller's parameter services")
         safe_before = drive.stderr.count("SAFE STATE")
+        misses_before = _next_misses(probe)
         before = _newest_k(probe, rec["drive/state"])
         future = client.set_parameters([Parameter(key, value=value)])
         probe.wait_for(future.done, 10.0, "the set's reply")
@@ -349,7 +351,21 @@ def test_a_live_set_applies_from_one_sample_on_the_controller_and_the_model_and_
         probe.wait_for(lambda: _newest_k(probe, rec["model/state"]) >= end, WAIT_S, f"model sample {end}")
         assert set(range(before, end)) <= set(_ks(probe, rec["model/state"], end)), (before, k_model)
         assert drive.stderr.count("SAFE STATE") == safe_before, drive.stderr[-2000:]
+        # A gain set costs no deadline from the set to past the switch (the drive's counter, to a status after it):
+        # its callback only validates and queues (nodes.offloop). A new loop (control.T_F) also computes the
+        # loop's response there, to refuse a loop without a positive gain at once: that may cost one or two.
+        misses = _next_misses(probe) - misses_before
+        print(f"drive deadline misses from the set of {key} to past the switch: {misses}")
+        if key == "control.Kp_xd":
+            assert misses == 0, drive.stderr[-2000:]
         loop.stop_all_exit_0()
+
+
+def _next_misses(probe: Probe) -> int:
+    """The drive's deadline misses in its next diagnostics status (published once a period of them)."""
+    n = len(probe.diagnostics_of("drive"))
+    probe.wait_for(lambda: len(probe.diagnostics_of("drive")) > n, 5.0, "a drive diagnostics status")
+    return int(probe.diagnostics_of("drive")[-1]["deadline_misses"])
 
 
 def test_u_comp_fades_out_without_a_jump_after_the_model_is_killed(tmp_path: Path) -> None:
