@@ -4,14 +4,14 @@ The controller owns the loop keys that the model shares (nodes.owner). A change 
 both at the same sample, or the no-load model and the controller would run different loops for a while. The
 rule, of the contract: a change applies from the first sample stamped more than :data:`SWITCH_MARGIN`
 periods after the stamp of the controller's ``/parameter_events`` message that announces it; for a change
-that needs a new gain decision (a whole-loop check, which both nodes run off the loop: nodes.offloop) more
-than :data:`SWITCH_LEAD_S`, the time that check has. Both nodes read that one message (the controller its
-own, when it comes back), so both take the same sample unless the message reaches one of them only after
-that sample; each then applies the change from its next sample. Until its own message is back, the
-controller holds the sample of its clock when it accepted the set, which is a little later. In real time the
-stamps are ROS time, the clocks' time base. In lock-step the clocks (``use_sim_time``) follow ``/clock``,
-which the drive publishes every ``timing.clock_divider`` samples; a change that lies in the past then
-applies from the next sample of each node.
+that both nodes prepare off the loop (any change of a running real-time loop: nodes.offloop) or that needs a
+new gain decision (a whole-loop check) more than :data:`SWITCH_LEAD_S`, the time that work has. Both nodes
+read that one message (the controller its own, when it comes back), so both take the same sample unless the
+message reaches one of them only after that sample; each then applies the change from its next sample. Until
+its own message is back, the controller holds the sample of its clock when it accepted the set, which is a
+little later. In real time the stamps are ROS time, the clocks' time base. In lock-step the clocks
+(``use_sim_time``) follow ``/clock``, which the drive publishes every ``timing.clock_divider`` samples; a
+change that lies in the past then applies from the next sample of each node.
 """
 
 from __future__ import annotations
@@ -35,8 +35,8 @@ def first_sample_after(t_ns: int, dt_s: float) -> int:
 #: the change: the time its ``/parameter_events`` message has to reach the nodes that follow it.
 SWITCH_MARGIN = 2
 
-#: A change that needs a new gain decision (a whole-loop check, nodes.offloop) applies from the first
-#: sample stamped more than this long [s] after it: the time the check has, off the loop, on every node.
+#: A change prepared off the loop, or one that needs a new gain decision (a whole-loop check; nodes.offloop),
+#: applies from the first sample stamped more than this long [s] after it: the time that work has, on every node.
 SWITCH_LEAD_S = 1.0
 
 
@@ -47,7 +47,7 @@ def switch_sample(change_ns: int | None, newest: int, dt_s: float, *, checked: b
         change_ns: Sample time of the change [ns] (its stamp less the drive's epoch); None if unknown.
         newest: The newest sample the node has taken (-1 before the first).
         dt_s: Period [s].
-        checked: The change needs a new gain decision (:data:`SWITCH_LEAD_S`).
+        checked: The change takes the long lead :data:`SWITCH_LEAD_S` (nodes.offloop.plan_check).
 
     Returns:
         The first sample stamped more than :data:`SWITCH_MARGIN` periods (``checked``: more than

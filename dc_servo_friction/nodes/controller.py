@@ -69,6 +69,21 @@ Model = tuple[float, float] | None
 Prepared = tuple[GainDecision, PositionController]
 
 
+def prepare(config: Config) -> Prepared:
+    """The gain decision and the core controller of ``config``; refused as at start-up (also off the loop).
+
+    Raises:
+        ConfigError: The gain schedule is refused, or the controller rejects the gain (e.g. a
+            plant so slow that the margins leave no positive gain).
+    """
+    decision = gain_for(config)
+    try:
+        return decision, PositionController.guarded(config, decision)
+    except ValueError as exc:
+        msg = f"{exc} ({decision.describe()})"
+        raise ConfigError(msg) from None
+
+
 def _loop_of(config: Config) -> Config:
     """``config`` without the gain choice (core.schedule.GAIN_CHOICE_FIELDS): equal for equal loops."""
     return dataclasses.replace(config, control=without_gain_choice(config.control))
@@ -111,20 +126,6 @@ class ControllerNode(ServoNode):
         self._build(self.config)
         self.get_logger().info(f"{self.ctrl.mode}: {self.decision.describe()}")
 
-    def _prepare(self, config: Config) -> Prepared:
-        """The gain decision and the core controller of ``config``; refused as at start-up.
-
-        Raises:
-            ConfigError: The gain schedule is refused, or the controller rejects the gain (e.g. a
-                plant so slow that the margins leave no positive gain).
-        """
-        decision = gain_for(config)
-        try:
-            return decision, PositionController.guarded(config, decision)
-        except ValueError as exc:
-            msg = f"{exc} ({decision.describe()})"
-            raise ConfigError(msg) from None
-
     def _build(self, config: Config) -> bool:
         """Build the core controller for ``config``; False if the running one was kept (same loop and gain)."""
         self.dt_s = config.control.dt_s
@@ -132,7 +133,7 @@ class ControllerNode(ServoNode):
         if prepared is not None and prepared[0] == config:
             decision, ctrl = prepared[1], prepared[2]  # computed once, by check_values
         else:
-            decision, ctrl = self._prepare(config)
+            decision, ctrl = prepare(config)
         self._prepared = None
         built = self._built_from
         # Only the gain choice changed, and the gain it gives did not (e.g. still clamped to the margin
@@ -160,12 +161,12 @@ class ControllerNode(ServoNode):
         base = self._staged[0] if self._staged is not None else self._built_from
         lead, off = plan_check(config, base, running=self.stepped_k >= 0, lockstep=self.lockstep)
         if off:
-            self._checked = (config, True, off_loop(lambda: self._prepare(config)))
+            self._checked = (config, True, off_loop(prepare, config))
             return
         if config == self._built_from:  # no experiment key changed (e.g. timing.*): the running core stays
             self._prepared = (config, self.decision, self.ctrl)
         else:
-            self._prepared = (config, *self._prepare(config))
+            self._prepared = (config, *prepare(config))
         self._checked = (config, lead, None)
 
     def apply_config(self, config: Config) -> None:

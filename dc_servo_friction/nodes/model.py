@@ -35,14 +35,26 @@ from sensor_msgs.msg import JointState
 from dc_servo_friction.core.engine import gain_for
 from dc_servo_friction.core.noload import NoLoadLoop
 from dc_servo_friction.core.params import Config
-from dc_servo_friction.core.reference import reference_at
-from dc_servo_friction.core.schedule import GainDecision
+from dc_servo_friction.core.reference import reference_at, trajectory_of
 from dc_servo_friction.core.switch import switch_sample
 from dc_servo_friction.core.timing import stamp_ns
 from dc_servo_friction.nodes.follower import FollowerNode, shed_backlog
 from dc_servo_friction.nodes.messages import joint_state
-from dc_servo_friction.nodes.offloop import accepted_for, off_loop, plan_check, start_workers
+from dc_servo_friction.nodes.offloop import off_loop, plan_check, start_workers
 from dc_servo_friction.nodes.process import run_node
+
+
+def noload_at(config: Config, k: int) -> NoLoadLoop:
+    """The no-load loop of ``config`` after samples 0..k-1, ready to compute sample k (a live change, off the loop).
+
+    The model's samples from a change on are those of a no-load loop that ran with the new values from
+    sample 0 (module docstring); run here, that replay costs the loop nothing however long the run is.
+    """
+    loop = NoLoadLoop(config, gain_for(config).kp)
+    traj = trajectory_of(config)
+    for j in range(k):
+        loop.step(reference_at(traj, j)[0])
+    return loop
 
 
 class ModelNode(FollowerNode):
@@ -58,11 +70,11 @@ class ModelNode(FollowerNode):
         self.lead = self.timing.model_lead
         if not self.timing.lockstep:
             start_workers()  # a live set's check then queues without starting a thread (nodes.offloop)
-        #: A change, the sample it applies from (core.switch), whether it needs a whole-loop check, and
-        #: that check off the loop (nodes.offloop; None: done in the set), until that sample is computed.
-        self._staged: tuple[Config, int, bool, Future[GainDecision] | None] | None = None
-        #: The change check_values accepted last: (config, it needs a check, the check off the loop or None).
-        self._checked: tuple[Config, bool, Future[GainDecision] | None] | None = None
+        #: A change, the sample it applies from (core.switch), whether it takes the long lead, and its no-load
+        #: loop prepared off the loop at that sample (nodes.offloop; None: built here), until that sample.
+        self._staged: tuple[Config, int, bool, Future[NoLoadLoop] | None] | None = None
+        #: The change check_values accepted last: (config, it takes the long lead, it is prepared off the loop).
+        self._checked: tuple[Config, bool, bool] | None = None
         self._lead_due = False  # real time: 0..lead still to publish once the epoch is known
 
     def build(self, config: Config) -> None:
@@ -74,14 +86,16 @@ class ModelNode(FollowerNode):
         self.publish_floor = -1  # first sample to publish (set by the first drive sample)
 
     def check_values(self, config: Config) -> None:
-        """A runtime change must also give a valid gain schedule (as the controller checks it: nodes.controller)."""
+        """A runtime change must also give a valid gain schedule (as the controller checks it: nodes.controller).
+
+        Where it is prepared off the loop (nodes.offloop.plan_check) the work starts in :meth:`apply_config`,
+        which knows the change's sample.
+        """
         base = self._staged[0] if self._staged is not None else self.loop_config
         lead, off = plan_check(config, base, running=self.last_k >= 0, lockstep=self.timing.lockstep)
-        if off:
-            self._checked = (config, True, off_loop(lambda: gain_for(config)))
-            return
-        gain_for(config)
-        self._checked = (config, lead, None)
+        if not off:
+            gain_for(config)
+        self._checked = (config, lead, off)
 
     def apply_config(self, config: Config) -> None:
         """The no-load loop with the new values from the change's sample on (see the module docstring).
@@ -90,7 +104,8 @@ class ModelNode(FollowerNode):
         from (core.switch): samples published ahead from there on are published again; a later one
         waits for :meth:`_advance`. Any other change applies from the next sample not yet published.
         """
-        checked, job = accepted_for(self._checked, config)
+        accepted = self._checked
+        checked, off = accepted[1:] if accepted is not None and accepted[0] == config else (False, False)
         self._checked = None
         upto = self.next
         stamp = self.owner_follow.change_stamp_ns if self.owner_follow is not None else None
@@ -98,6 +113,8 @@ class ModelNode(FollowerNode):
             k = upto
         else:
             k = switch_sample(stamp - self.epoch_ns, self.last_k, self.dt_s, checked=checked)
+        # Off the loop: the no-load loop of the new values, run through samples 0..k-1 there.
+        job = off_loop(noload_at, config, k) if off else None
         self._staged = (config, k, checked, job)
         self.note_later(f"no-load loop with the new values from sample {k}")
         self._advance(upto - 1)
@@ -107,16 +124,21 @@ class ModelNode(FollowerNode):
         assert self._staged is not None
         config, k, _, job = self._staged
         self._staged = None
+        prepared = None
         if job is not None:
             try:
-                job.result()  # the decision, in the guard's cache now: build() takes it from there
+                prepared = job.result()
             except Exception as exc:  # refused or failed off the loop: the loop must run on, as a set refused
                 self.get_logger().error(f"the change cannot be applied, the no-load loop runs on: {exc}")
                 return
         if k < self.next:
             self.count("republished_after_change", self.next - k)
         floor = max(self.publish_floor, k)
-        self.build(config)
+        if prepared is None:
+            self.build(config)  # _advance replays samples 0..k-1 unpublished
+        else:
+            FollowerNode.build(self, config)
+            self.loop_model, self.loop_config, self.next = prepared, config, k
         self.publish_floor = floor
 
     def _advance(self, target: int) -> None:

@@ -1,30 +1,36 @@
-"""A live set's whole-loop check, off the executor thread (no rclpy).
+"""A live set's preparation, in a worker process off the loop (no rclpy).
 
 A live change of the loop keys needs the gain decision of the new loop (core.engine.gain_for: the
-schedule, then the whole-loop guard), which costs milliseconds to seconds. Computed inside the set's
-callback it would hold the executor, and with it the loop, for that long (the drive then goes to its
-safe state). The controller and the model therefore run it here, in a thread of its own, while the
-loop runs on with the old values; the change applies from its switch sample (core.switch), which lies
-:data:`~dc_servo_friction.core.switch.SWITCH_LEAD_S` after the set, time the check has to finish.
+schedule, then the whole-loop guard), which costs milliseconds to seconds, and the controller's new
+core, a millisecond or two more. Computed inside the set's callback it would hold the executor, and
+with it the loop, for that long (the drive then misses commands, or goes to its safe state). So in a
+running real-time loop the controller and the model prepare every change here (:func:`plan_check`)
+while the loop runs on with the old values; the change applies from its switch sample (core.switch),
+which lies :data:`~dc_servo_friction.core.switch.SWITCH_LEAD_S` after the set, time the work has.
 
-The thread gives way to the loop: it runs under ordinary scheduling (SCHED_OTHER), whatever real-time
-priority the node's threads have, so a real-time loop thread always runs before it; and while it runs
-the interpreter hands the GIL over every :data:`SWITCH_INTERVAL_S` (instead of every 5 ms), so a
-callback of the loop waits for it at most about that long. It keeps the process's nice value: at nice 19
-it got so little CPU beside the other nodes of a loaded 2-core machine that its check missed the lead.
+The work runs in a process of its own, started with the node's process (:func:`start_workers`), not in a thread:
+the check's numpy and scipy calls hold the interpreter's lock for milliseconds at a time, which no
+switch interval breaks up. Measured here with a 1 kHz loop thread in one process: its wake-ups late by
+p50 77 us and p99 141 us alone, by p50 545 us and p99 4.8 ms while a check ran in a thread beside it.
+The worker runs under ordinary scheduling whatever real-time priority the node has, ignores SIGINT (the
+node handles the stop), and dies with the node (``PR_SET_PDEATHSIG``). Jobs are module-level functions;
+their arguments and results are pickled (a Config, a GainDecision and a controller core: about 3 kB).
+Where no process can be started, the work runs in a thread, as before.
 """
 
 from __future__ import annotations
 
 import contextlib
+import ctypes
 import math
+import multiprocessing
 import os
-import queue
-import sys
+import signal
 import threading
 from collections.abc import Callable
-from concurrent.futures import Future
-from typing import TypeVar
+from concurrent.futures import Executor, Future, ProcessPoolExecutor, ThreadPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
+from typing import Any, TypeVar
 
 from dc_servo_friction.core.engine import decision_inputs, positive_gain
 from dc_servo_friction.core.loop import loop_key
@@ -32,68 +38,81 @@ from dc_servo_friction.core.params import Config
 
 T = TypeVar("T")
 
-#: How often [s] the interpreter hands the GIL over while a check runs (Python's default is 5 ms).
-SWITCH_INTERVAL_S = 2e-4
+#: Linux prctl option: the signal a process gets when its parent dies.
+_PR_SET_PDEATHSIG = 1
 
 _lock = threading.Lock()
-_running = 0
-_default_interval = sys.getswitchinterval()
+_executor: list[Executor] = []
 
 
-def _give_way() -> None:
-    """Ordinary scheduling for the calling thread only (on Linux a thread id names one thread)."""
+def _init_worker(parent: int) -> None:
+    """In the worker process: ignore SIGINT, die with the node, ordinary scheduling."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})  # blocked by the node while it started us
     with contextlib.suppress(AttributeError, OSError):
-        os.sched_setscheduler(threading.get_native_id(), os.SCHED_OTHER, os.sched_param(0))
+        ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGKILL)
+    if os.getppid() != parent:  # the node died before the line above
+        os._exit(0)
+    with contextlib.suppress(AttributeError, OSError):
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
 
 
-def _interval(delta: int) -> None:
-    global _running  # noqa: PLW0603 - one process-wide count of running checks
-    with _lock:
-        _running += delta
-        sys.setswitchinterval(SWITCH_INTERVAL_S if _running > 0 else _default_interval)
+def worker_pid() -> int:
+    """The process a job runs in (a job of its own: tests and the start's warm-up)."""
+    return os.getpid()
 
 
-#: Worker threads: the controller's and the model's checks of one change run side by side when composed.
-WORKERS = 2
-_jobs: queue.SimpleQueue[tuple[Callable[[], object], Future[object]]] = queue.SimpleQueue()
-_workers: list[threading.Thread] = []
+def _warm() -> int:
+    """The worker's first job: import the core now, not at the first set."""
+    import dc_servo_friction.core.engine  # noqa: F401 - the import is the work
+
+    return os.getpid()
 
 
-def start_workers() -> None:
-    """Start the worker threads now (a node does at its start), so that no set's callback waits for one to start.
+def start_workers(*, fork: bool = False) -> None:
+    """Start the worker process now, so that no set waits for one (a no-op once it runs).
 
-    Starting a thread waits until it runs, and the new thread keeps the GIL for a switch interval
-    (5 ms by default): milliseconds a set's callback would hold the loop.
+    ``fork``: the node's process calls it before ``rclpy.init`` (nodes.process.run_nodes), while it has
+    no thread but its main one: the worker is a copy of it, started in milliseconds with the core
+    already imported. Otherwise (a node built by other code, with DDS threads running) it is spawned,
+    a new interpreter that imports the core again (about a second of CPU). SIGINT is blocked
+    meanwhile, so that a Ctrl-C to the terminal's process group cannot interrupt its start.
     """
     with _lock:
-        while len(_workers) < WORKERS:
-            worker = threading.Thread(target=_work, name="whole-loop check", daemon=True)
-            worker.start()
-            _workers.append(worker)
-
-
-def _work() -> None:
-    while True:
-        fn, future = _jobs.get()
-        _give_way()  # each time: the process's real-time priority may have reached this thread since
+        if _executor:
+            return
+        method = "fork" if fork and threading.active_count() == 1 else "spawn"
+        blocked = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
         try:
-            result = fn()
-        except BaseException as exc:  # handed to whoever takes the result
-            _interval(-1)
-            future.set_exception(exc)
-        else:
-            _interval(-1)
-            future.set_result(result)
+            pool = ProcessPoolExecutor(
+                max_workers=1,
+                mp_context=multiprocessing.get_context(method),
+                initializer=_init_worker,
+                initargs=(os.getpid(),),
+            )
+            pool.submit(_warm)  # starts the process now
+            executor: Executor = pool
+        except (OSError, ImportError, RuntimeError):  # no process here (no /dev/shm, a sandbox): a thread
+            executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="live-set check")
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, blocked)
+        _executor.append(executor)
 
 
-def off_loop(fn: Callable[[], T]) -> Future[T]:
-    """Run ``fn()`` in a worker thread that gives way to the loop; its Future holds the result or the exception."""
-    future: Future[T] = Future()
-    future.set_running_or_notify_cancel()
-    _interval(+1)  # before the job is queued: the worker hands the GIL over from its first instruction
+def off_loop(fn: Callable[..., T], *args: Any) -> Future[T]:
+    """Run ``fn(*args)`` in the worker; its Future holds the result or the exception (``fn``: module-level).
+
+    A worker that died (killed, out of memory) fails the jobs it had (their Futures raise) and is
+    replaced by a new one here.
+    """
     start_workers()
-    _jobs.put((fn, future))  # type: ignore[arg-type]  # one queue for every result type
-    return future
+    try:
+        return _executor[0].submit(fn, *args)
+    except BrokenProcessPool:
+        with _lock:
+            _executor.clear()
+        start_workers()
+        return _executor[0].submit(fn, *args)
 
 
 def plan_check(config: Config, base: Config | None, *, running: bool, lockstep: bool) -> tuple[bool, bool]:

@@ -38,6 +38,7 @@ from rclpy.utilities import try_shutdown
 from dc_servo_friction.core.schema import ConfigError
 from dc_servo_friction.nodes.base import ServoNode
 from dc_servo_friction.nodes.host import run_loops
+from dc_servo_friction.nodes.offloop import start_workers
 from dc_servo_friction.nodes.teardown import exit_after
 from dc_servo_friction.rosenv import SUPERVISOR_ENV, apply_network_defaults, claim_process, static_peers_warning
 
@@ -159,6 +160,10 @@ def apply_rt_priority(node: ServoNode) -> None:
     node.get_logger().info(f"SCHED_FIFO priority {prio} for every thread")
 
 
+#: The nodes that prepare a live parameter change in a worker process (nodes.offloop).
+LIVE_SET_NODES = frozenset({"controller", "model"})
+
+
 def run_node(name: str, factory: Callable[[], ServoNode], argv: list[str] | None = None) -> int:
     """Process entry point of one node (its executable): :func:`run_nodes` with that node alone."""
     return run_nodes(name, [(name, factory)], argv)
@@ -184,6 +189,8 @@ def run_nodes(
     warning = static_peers_warning(os.environ)
     if warning is not None:
         print(f"{label}: warning: {warning}", file=sys.stderr, flush=True)
+    if any(name in LIVE_SET_NODES for name, _ in factories):
+        start_workers(fork=True)  # before rclpy.init: a copy of this process, no DDS threads in it (nodes.offloop)
     return_large_blocks()
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     signal.signal(signal.SIGINT, stop.set)

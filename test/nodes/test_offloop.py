@@ -1,17 +1,17 @@
-"""A live set's whole-loop check off the loop: which changes go there, and the thread that runs them (no rclpy)."""
+"""A live set's preparation off the loop: which changes go there, and the process that runs them (no rclpy)."""
 
 from __future__ import annotations
 
+import contextlib
 import os
-import sys
-import threading
+import signal
 
 import pytest
 
 from dc_servo_friction.core.engine import gain_for
 from dc_servo_friction.core.params import Config
 from dc_servo_friction.core.schema import ConfigError
-from dc_servo_friction.nodes.offloop import SWITCH_INTERVAL_S, off_loop, plan_check, start_workers
+from dc_servo_friction.nodes.offloop import off_loop, plan_check, start_workers
 
 BASE = Config.from_values({})
 
@@ -48,43 +48,54 @@ def test_where_the_check_may_refuse_or_nothing_waits_it_stays_in_the_set() -> No
     assert _plan({"drive.J": 1000.0}) == (True, False)  # no positive gain: refused in the set
 
 
-def test_the_check_runs_in_a_thread_that_gives_way_and_hands_its_result_or_error_over() -> None:
-    seen: dict[str, object] = {}
-    release = threading.Event()
-
-    def check() -> int:
-        tid = threading.get_native_id()
-        seen["thread"] = threading.current_thread() is not threading.main_thread()
-        seen["policy"] = os.sched_getscheduler(tid)
-        seen["nice"] = os.getpriority(os.PRIO_PROCESS, tid)
-        seen["interval"] = sys.getswitchinterval()
-        release.wait(10.0)
-        return 42
-
-    before = sys.getswitchinterval()
-    future = off_loop(check)
-    assert not future.done()
-    release.set()
-    assert future.result(timeout=10.0) == 42
-    nice = os.getpriority(os.PRIO_PROCESS, 0)  # the process's: the thread keeps it
-    interval = pytest.approx(SWITCH_INTERVAL_S)
-    assert seen == {"thread": True, "policy": os.SCHED_OTHER, "nice": nice, "interval": interval}
-    assert sys.getswitchinterval() == before
-
-    def fails() -> int:
-        msg = "no gain"
-        raise ValueError(msg)
-
-    failed = off_loop(fails)
-    with pytest.raises(ValueError, match="no gain"):
-        failed.result(timeout=10.0)
-    assert sys.getswitchinterval() == before
+def _where() -> dict[str, int]:
+    """Where a job runs: its process, scheduling policy and nice (a module-level function: it is pickled)."""
+    return {"pid": os.getpid(), "policy": os.sched_getscheduler(0), "nice": os.getpriority(os.PRIO_PROCESS, 0)}
 
 
-def test_a_check_starts_no_thread_once_the_workers_run() -> None:
-    """Starting a thread inside a set's callback held the loop for milliseconds: the workers run before any set."""
+def _fails() -> int:
+    msg = "no gain"
+    raise ConfigError(msg)
+
+
+def test_the_work_runs_in_a_worker_process_under_ordinary_scheduling_and_hands_its_result_or_error_over() -> None:
+    """Not a thread: the check's numpy calls hold the interpreter's lock for milliseconds (nodes.offloop)."""
     start_workers()
-    threads = threading.active_count()
-    futures = [off_loop(lambda i=i: i) for i in range(5)]
-    assert [f.result(timeout=10.0) for f in futures] == list(range(5))
-    assert threading.active_count() == threads
+    first, second = off_loop(_where).result(timeout=60.0), off_loop(_where).result(timeout=60.0)
+    assert first["pid"] != os.getpid() and first["pid"] == second["pid"]  # one process, started once
+    assert first["policy"] == os.SCHED_OTHER
+    assert first["nice"] == os.getpriority(os.PRIO_PROCESS, 0)
+    with pytest.raises(ConfigError, match="no gain"):
+        off_loop(_fails).result(timeout=60.0)
+    assert off_loop(sum, [1, 2, 3]).result(timeout=60.0) == 6  # arguments are handed over too
+
+
+def test_a_live_set_check_off_the_loop_gives_the_decision_the_set_would() -> None:
+    config = Config.from_values({"control.Kp_xd": 0.05, "compensation.mode": "model_following"})
+    # By repr: NaN fields (no observer's tau_q, the configured gain) are equal there, exactly as floats print.
+    assert repr(off_loop(gain_for, config).result(timeout=120.0)) == repr(gain_for(config))
+
+
+def test_the_models_loop_prepared_off_the_loop_goes_on_as_the_offline_no_load_loop() -> None:
+    """A live change's replay of samples 0..k-1 runs in the worker; the model then computes from sample k on."""
+    pytest.importorskip("rclpy")
+    from dc_servo_friction.core.engine import simulate
+    from dc_servo_friction.core.reference import reference_at, trajectory_of
+    from dc_servo_friction.nodes.model import noload_at
+
+    config = Config.from_values({"compensation.mode": "model_following", "reference.duration": 0.3})
+    expected = simulate(config).signals["model_theta"]
+    loop = off_loop(noload_at, config, 100).result(timeout=120.0)
+    traj = trajectory_of(config)
+    got = [loop.step(reference_at(traj, j)[0]).state.theta for j in range(100, 150)]
+    assert max(abs(g - e) for g, e in zip(got, expected[100:150], strict=True)) <= 1e-12
+
+
+def test_a_killed_worker_is_replaced_by_a_new_one() -> None:
+    start_workers()
+    pid = off_loop(_where).result(timeout=60.0)["pid"]
+    os.kill(pid, signal.SIGKILL)
+    with contextlib.suppress(Exception):  # the pool notices the death at its next job
+        off_loop(_where).result(timeout=60.0)
+    fresh = off_loop(_where).result(timeout=60.0)["pid"]
+    assert fresh != pid and fresh != os.getpid()
