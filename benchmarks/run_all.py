@@ -240,13 +240,15 @@ def flood_section(python: str) -> str:
 
 def params_section(python: str, rt_priority: int) -> str:
     """Section 7: live parameter sets on the running loop (benchmarks/bench_params.py)."""
-    cmd = ["benchmarks/bench_params.py", "--rt-priority", str(rt_priority)]
-    out = run([python, *cmd], 600).stdout
+    outs = []
+    for rate in (1000, 250):  # 1 kHz misses deadlines here without any set; 250 Hz does not
+        cmd = ["benchmarks/bench_params.py", "--rate", str(rate), "--rt-priority", str(rt_priority)]
+        outs.append(run([python, *cmd], 600).stdout)
     return (
         "## 7. Live parameter sets\n\n"
         "`ros2 param set` on the running controller, as a probe's parameter client sees it, and the drive's "
         "deadline misses in the windows with sets against as many quiet windows between them (see the "
-        "benchmark's docstring).\n\n" + out
+        "benchmark's docstring).\n\n" + "\n".join(outs)
     )
 
 

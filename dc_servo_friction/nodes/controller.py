@@ -38,7 +38,6 @@ import dataclasses
 import sys
 import time
 from collections import deque
-from concurrent.futures import Future
 from typing import Any
 
 from rcl_interfaces.msg import ParameterEvent
@@ -58,7 +57,7 @@ from dc_servo_friction.core.timing import NS_PER_S, Gate, StampGate, sample_of
 from dc_servo_friction.nodes.base import ServoNode
 from dc_servo_friction.nodes.host import BATCH, ONCE, Steps
 from dc_servo_friction.nodes.messages import check_joint_state, data_qos, joint_state, stamp_of, state_qos, time_ns
-from dc_servo_friction.nodes.offloop import accepted_for, off_loop, plan_check, start_workers
+from dc_servo_friction.nodes.offloop import Job, accepted_for, off_loop, plan_check
 from dc_servo_friction.nodes.process import StopFlag, run_node
 
 #: Lock-step: how long [s] a fresh controller waits for sample 0 before it answers a later first sample.
@@ -96,8 +95,6 @@ class ControllerNode(ServoNode):
         """Build the core controller from the parameters and create the topics."""
         super().__init__("controller")
         self.lockstep = self.timing.lockstep
-        if not self.lockstep:
-            start_workers()  # a live set's check then queues without starting a thread (nodes.offloop)
         self.pub_cmd = self.data_publisher(JointState, "drive/command")
         self.pub_comp = self.data_publisher(JointState, "controller/compensation")
         self.follow_epoch()
@@ -117,9 +114,9 @@ class ControllerNode(ServoNode):
         self._built_from: Config | None = None
         #: An accepted change, the sample it applies from (core.switch), whether it needs a whole-loop
         #: check, and that check off the loop (nodes.offloop; None: done in the set), until that sample.
-        self._staged: tuple[Config, int, bool, Future[Prepared] | None] | None = None
+        self._staged: tuple[Config, int, bool, Job[Prepared] | None] | None = None
         #: The change check_values accepted last: (config, it needs a check, the check off the loop or None).
-        self._checked: tuple[Config, bool, Future[Prepared] | None] | None = None
+        self._checked: tuple[Config, bool, Job[Prepared] | None] | None = None
         self._late_from: int | None = None  # the staged change's sample, passed before its check was done
         self.stepped_k = -1  # newest sample the core stepped on (a gap after it: resume)
         self._last_state_ns = time.monotonic_ns()
@@ -213,7 +210,7 @@ class ControllerNode(ServoNode):
             self._late_from = None
         self._switch(config, k, job)
 
-    def _switch(self, config: Config, k: int | None, job: Future[Prepared] | None = None) -> None:
+    def _switch(self, config: Config, k: int | None, job: Job[Prepared] | None = None) -> None:
         if job is not None:
             try:
                 self._prepared = (config, *job.result())

@@ -28,7 +28,6 @@ controller's values at start and after every change, and refuses a set of them o
 from __future__ import annotations
 
 import sys
-from concurrent.futures import Future
 
 from sensor_msgs.msg import JointState
 
@@ -40,7 +39,7 @@ from dc_servo_friction.core.switch import switch_sample
 from dc_servo_friction.core.timing import stamp_ns
 from dc_servo_friction.nodes.follower import FollowerNode, shed_backlog
 from dc_servo_friction.nodes.messages import joint_state
-from dc_servo_friction.nodes.offloop import off_loop, plan_check, start_workers
+from dc_servo_friction.nodes.offloop import Job, off_loop, plan_check
 from dc_servo_friction.nodes.process import run_node
 
 
@@ -68,11 +67,9 @@ class ModelNode(FollowerNode):
         self._state_msg = joint_state()
         self._cmd_msg = joint_state()
         self.lead = self.timing.model_lead
-        if not self.timing.lockstep:
-            start_workers()  # a live set's check then queues without starting a thread (nodes.offloop)
         #: A change, the sample it applies from (core.switch), whether it takes the long lead, and its no-load
         #: loop prepared off the loop at that sample (nodes.offloop; None: built here), until that sample.
-        self._staged: tuple[Config, int, bool, Future[NoLoadLoop] | None] | None = None
+        self._staged: tuple[Config, int, bool, Job[NoLoadLoop] | None] | None = None
         #: The change check_values accepted last: (config, it takes the long lead, it is prepared off the loop).
         self._checked: tuple[Config, bool, bool] | None = None
         self._lead_due = False  # real time: 0..lead still to publish once the epoch is known

@@ -8,14 +8,16 @@ running real-time loop the controller and the model prepare every change here (:
 while the loop runs on with the old values; the change applies from its switch sample (core.switch),
 which lies :data:`~dc_servo_friction.core.switch.SWITCH_LEAD_S` after the set, time the work has.
 
-The work runs in a process of its own, started with the node's process (:func:`start_workers`), not in a thread:
-the check's numpy and scipy calls hold the interpreter's lock for milliseconds at a time, which no
-switch interval breaks up. Measured here with a 1 kHz loop thread in one process: its wake-ups late by
-p50 77 us and p99 141 us alone, by p50 545 us and p99 4.8 ms while a check ran in a thread beside it.
+The work runs in a process of its own, not in a thread: the check's numpy and scipy calls hold the
+interpreter's lock for milliseconds at a time, which no switch interval breaks up. Measured here with a
+1 kHz loop thread in one process: its wake-ups late by p50 77 us and p99 141 us alone, by p50 545 us and
+p99 4.8 ms while a check ran in a thread beside it. The node's process forks the worker before
+``rclpy.init`` (:func:`start_workers`), and talks to it over one pipe, with no helper thread (a process
+pool's feeder and manager threads took the lock too: a set's reply took 6-7.5 ms instead of 2.6-2.8).
 The worker runs under ordinary scheduling whatever real-time priority the node has, ignores SIGINT (the
 node handles the stop), and dies with the node (``PR_SET_PDEATHSIG``). Jobs are module-level functions;
-their arguments and results are pickled (a Config, a GainDecision and a controller core: about 3 kB).
-Where no process can be started, the work runs in a thread, as before.
+their arguments and results are pickled (a Config, a GainDecision and a controller core: about 3 kB),
+in the caller's thread. Where no worker runs, the work runs in a thread.
 """
 
 from __future__ import annotations
@@ -28,9 +30,7 @@ import os
 import signal
 import threading
 from collections.abc import Callable
-from concurrent.futures import Executor, Future, ProcessPoolExecutor, ThreadPoolExecutor
-from concurrent.futures.process import BrokenProcessPool
-from typing import Any, TypeVar
+from typing import Any, Generic, TypeVar
 
 from dc_servo_friction.core.engine import decision_inputs, positive_gain
 from dc_servo_friction.core.loop import loop_key
@@ -42,77 +42,166 @@ T = TypeVar("T")
 _PR_SET_PDEATHSIG = 1
 
 _lock = threading.Lock()
-_executor: list[Executor] = []
 
 
-def _init_worker(parent: int) -> None:
-    """In the worker process: ignore SIGINT, die with the node, ordinary scheduling."""
+class Job(Generic[T]):
+    """A job sent to the worker: :meth:`done` without blocking, then :meth:`result` (its value, or it raises)."""
+
+    def __init__(self, worker: _Worker | None, outcome: tuple[bool, Any] | None = None) -> None:
+        """A job of ``worker``, or one already finished with ``outcome`` (ok, value or exception)."""
+        self._worker = worker
+        self._outcome = outcome
+
+    def done(self) -> bool:
+        """Whether the result is here (reads what the worker has sent back, never waits)."""
+        if self._outcome is None and self._worker is not None:
+            self._outcome = self._worker.outcome_of(self)
+        return self._outcome is not None
+
+    def result(self, timeout: float | None = None) -> T:
+        """The job's value (waiting up to ``timeout`` s, all if None); raises the job's exception."""
+        if self._outcome is None and self._worker is not None:
+            self._outcome = self._worker.wait_for(self, timeout)
+        if self._outcome is None:
+            msg = f"the job did not finish within {timeout} s"
+            raise TimeoutError(msg)
+        ok, value = self._outcome
+        if not ok:
+            raise value
+        return value  # type: ignore[no-any-return]
+
+
+class _Worker:
+    """One worker process and the pipe to it; results come back in the order the jobs went."""
+
+    def __init__(self) -> None:
+        self.conn, child = multiprocessing.Pipe()
+        self.process = multiprocessing.get_context("fork").Process(
+            target=_serve, args=(child, self.conn, os.getpid()), name="live-set worker", daemon=True
+        )
+        self.process.start()
+        child.close()
+        self.pending: list[Job[Any]] = []
+        self.outcomes: dict[int, tuple[bool, Any]] = {}
+
+    def submit(self, fn: Callable[..., T], args: tuple[Any, ...]) -> Job[T]:
+        job: Job[T] = Job(self)
+        with _lock:
+            self.conn.send((fn, args))
+            self.pending.append(job)
+        return job
+
+    def _read(self, timeout: float | None) -> None:
+        """Take every outcome the worker has sent back (waiting up to ``timeout`` s for one)."""
+        try:
+            while self.pending and self.conn.poll(timeout):
+                self.outcomes[id(self.pending.pop(0))] = self.conn.recv()
+                timeout = 0.0
+        except (EOFError, OSError) as exc:  # the worker died: every job it had fails
+            for job in self.pending:
+                self.outcomes[id(job)] = (False, RuntimeError(f"the live-set worker died: {exc!r}"))
+            self.pending.clear()
+
+    def outcome_of(self, job: Job[Any]) -> tuple[bool, Any] | None:
+        with _lock:
+            self._read(0.0)
+            return self.outcomes.pop(id(job), None)
+
+    def wait_for(self, job: Job[Any], timeout: float | None) -> tuple[bool, Any] | None:
+        with _lock:
+            if id(job) not in self.outcomes:
+                self._read(timeout)
+            return self.outcomes.pop(id(job), None)
+
+
+def _serve(conn: Any, parent_end: Any, parent: int) -> None:
+    """The worker process: run each job it is sent, send back (True, value) or (False, exception)."""
+    parent_end.close()
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})  # blocked by the node while it started us
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})  # blocked by the node while it forked us
     with contextlib.suppress(AttributeError, OSError):
         ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGKILL)
     if os.getppid() != parent:  # the node died before the line above
-        os._exit(0)
+        return
     with contextlib.suppress(AttributeError, OSError):
         os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    while True:
+        try:
+            fn, args = conn.recv()
+        except (EOFError, OSError):  # the node is gone
+            return
+        try:
+            outcome: tuple[bool, Any] = (True, fn(*args))
+        except Exception as exc:  # handed to whoever takes the result
+            outcome = (False, exc)
+        conn.send(outcome)
 
 
-def worker_pid() -> int:
-    """The process a job runs in (a job of its own: tests and the start's warm-up)."""
-    return os.getpid()
+_workers: list[_Worker] = []
 
 
-def _warm() -> int:
-    """The worker's first job: import the core now, not at the first set."""
-    import dc_servo_friction.core.engine  # noqa: F401 - the import is the work
+def start_workers() -> bool:
+    """Fork the worker process now, if this process has no thread but its main one; True if it runs.
 
-    return os.getpid()
-
-
-def start_workers(*, fork: bool = False) -> None:
-    """Start the worker process now, so that no set waits for one (a no-op once it runs).
-
-    ``fork``: the node's process calls it before ``rclpy.init`` (nodes.process.run_nodes), while it has
-    no thread but its main one: the worker is a copy of it, started in milliseconds with the core
-    already imported. Otherwise (a node built by other code, with DDS threads running) it is spawned,
-    a new interpreter that imports the core again (about a second of CPU). SIGINT is blocked
-    meanwhile, so that a Ctrl-C to the terminal's process group cannot interrupt its start.
+    The node's process calls it before ``rclpy.init`` (nodes.process.run_nodes): the worker is a copy
+    of it, started in milliseconds with the core already imported, and no DDS thread is copied. SIGINT
+    is blocked meanwhile, so that a Ctrl-C to the terminal's process group cannot reach it before it
+    ignores SIGINT. Where the process already has threads (a node built by other code), none is started
+    and the work runs in a thread (:func:`off_loop`).
     """
     with _lock:
-        if _executor:
-            return
-        method = "fork" if fork and threading.active_count() == 1 else "spawn"
+        if _workers and _workers[0].process.is_alive():
+            return True
+        _workers.clear()
+        if threading.active_count() != 1:
+            return False
         blocked = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
         try:
-            pool = ProcessPoolExecutor(
-                max_workers=1,
-                mp_context=multiprocessing.get_context(method),
-                initializer=_init_worker,
-                initargs=(os.getpid(),),
-            )
-            pool.submit(_warm)  # starts the process now
-            executor: Executor = pool
-        except (OSError, ImportError, RuntimeError):  # no process here (no /dev/shm, a sandbox): a thread
-            executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="live-set check")
+            _workers.append(_Worker())
+        except OSError:  # no process can be started here
+            return False
         finally:
             signal.pthread_sigmask(signal.SIG_SETMASK, blocked)
-        _executor.append(executor)
+        return True
 
 
-def off_loop(fn: Callable[..., T], *args: Any) -> Future[T]:
-    """Run ``fn(*args)`` in the worker; its Future holds the result or the exception (``fn``: module-level).
+def off_loop(fn: Callable[..., T], *args: Any) -> Job[T]:
+    """Run ``fn(*args)`` off the loop: in the worker process, else (no worker) in a thread of its own.
 
-    A worker that died (killed, out of memory) fails the jobs it had (their Futures raise) and is
-    replaced by a new one here.
+    ``fn`` is a module-level function; its arguments and result are pickled (a Config, a GainDecision
+    and a controller core are about 3 kB each). Only the pickling runs in the caller's thread.
     """
-    start_workers()
-    try:
-        return _executor[0].submit(fn, *args)
-    except BrokenProcessPool:
-        with _lock:
-            _executor.clear()
-        start_workers()
-        return _executor[0].submit(fn, *args)
+    if _workers and _workers[0].process.is_alive():
+        return _workers[0].submit(fn, args)
+    done = threading.Event()
+    holder: list[Job[T]] = []
+
+    def run() -> None:
+        try:
+            holder.append(Job(None, (True, fn(*args))))
+        except Exception as exc:
+            holder.append(Job(None, (False, exc)))
+        done.set()
+
+    threading.Thread(target=run, name="live-set check", daemon=True).start()
+    return _ThreadJob(done, holder)
+
+
+class _ThreadJob(Job[T]):
+    """A job run in a thread (no worker process here)."""
+
+    def __init__(self, event: threading.Event, holder: list[Job[T]]) -> None:
+        super().__init__(None)
+        self._event, self._holder = event, holder
+
+    def done(self) -> bool:
+        return self._event.is_set()
+
+    def result(self, timeout: float | None = None) -> T:
+        if not self._event.wait(timeout):
+            msg = f"the job did not finish within {timeout} s"
+            raise TimeoutError(msg)
+        return self._holder[0].result()
 
 
 def plan_check(config: Config, base: Config | None, *, running: bool, lockstep: bool) -> tuple[bool, bool]:
@@ -143,8 +232,8 @@ def plan_check(config: Config, base: Config | None, *, running: bool, lockstep: 
 
 
 def accepted_for(
-    accepted: tuple[Config, bool, Future[T] | None] | None, config: Config
-) -> tuple[bool, Future[T] | None]:
+    accepted: tuple[Config, bool, Job[T] | None] | None, config: Config
+) -> tuple[bool, Job[T] | None]:
     """What a node's check_values accepted for ``config``: (it needs a check, the check off the loop or None).
 
     ``accepted`` is (config, it needs a check, the check or None) as check_values kept it; a different

@@ -190,7 +190,7 @@ def run_nodes(
     if warning is not None:
         print(f"{label}: warning: {warning}", file=sys.stderr, flush=True)
     if any(name in LIVE_SET_NODES for name, _ in factories):
-        start_workers(fork=True)  # before rclpy.init: a copy of this process, no DDS threads in it (nodes.offloop)
+        start_workers()  # before rclpy.init: a copy of this process, no DDS thread in it (nodes.offloop)
     return_large_blocks()
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     signal.signal(signal.SIGINT, stop.set)

@@ -12,6 +12,7 @@
 
 from __future__ import annotations
 
+import re
 import subprocess
 import time
 from pathlib import Path
@@ -21,10 +22,11 @@ import pytest
 
 pytest.importorskip("rclpy")
 
+from diagnostic_msgs.msg import DiagnosticArray
 from nodes_support import Cluster, no_traceback, ros_args, wait_until
 
 from dc_servo_friction.bag.align import read_bag
-from dc_servo_friction.contract import PROCESS_NODES_KEY, timing_reports_in
+from dc_servo_friction.contract import DRIVE_STARTED, PROCESS_NODES_KEY, timing_reports_in
 from dc_servo_friction.core.engine import simulate
 from dc_servo_friction.core.names import COMPOSABLE_NODES, CONTAINER_NAME, NODE_NAMES
 from dc_servo_friction.core.params import Config
@@ -32,7 +34,7 @@ from dc_servo_friction.core.schema import load_config_file
 from dc_servo_friction.nodes.servo import parse_nodes
 from dc_servo_friction.rosenv import private_domain_id as fresh_domain
 from dc_servo_friction.rosenv import ros_env
-from dc_servo_friction.system import ServoSystem
+from dc_servo_friction.system import Probe, ServoSystem
 from dc_servo_friction.system.plan import node_command
 
 SHIPPED = Path(__file__).resolve().parents[2] / "config" / "dc_servo.yaml"
@@ -89,6 +91,48 @@ def test_composed_realtime_run_keeps_every_sample_and_each_node_reports(tmp_path
     offline = simulate(Config.from_values({**values, "timing.mode": "realtime"})).signals["error"]
     expected = float(np.sqrt(np.mean(offline**2)))
     assert rms <= 1.2 * expected, f"tracking RMS {rms:.3g} rad, {expected:.3g} offline: the loop does not control"
+
+
+def _misses(probe: Probe) -> int:
+    """The drive's deadline misses in its next diagnostics status."""
+    n = len(probe.diagnostics_of("drive"))
+    probe.wait_for(lambda: len(probe.diagnostics_of("drive")) > n, 10.0, "a drive diagnostics status")
+    return int(probe.diagnostics_of("drive")[-1]["deadline_misses"])
+
+
+def test_a_live_gain_set_composed_switches_both_nodes_at_one_sample_and_costs_no_deadline(tmp_path: Path) -> None:
+    """The default layout of `dc-servo run`: the set's callback shares the executor with the drive."""
+    from rclpy.parameter import Parameter
+    from rclpy.parameter_client import AsyncParameterClient
+
+    values: dict[str, object] = {
+        "reference.duration": 60.0,
+        "control.rate_hz": 250.0,
+        "compensation.mode": "model_following",
+        "timing.model_lead": 1,
+    }
+    loop_nodes = ("drive", "controller", "model", "reference")
+    with ServoSystem(timing="realtime", out=tmp_path, values=values, layout="composed", nodes=loop_nodes) as system:
+        host = system.processes[CONTAINER_NAME]
+        probe = system.probe()
+        probe.record("diagnostics", DiagnosticArray)
+        client = AsyncParameterClient(probe.node, "controller")
+        probe.wait_for(client.services_are_ready, 60.0, "the controller's parameter services")
+        probe.wait_for(lambda: DRIVE_STARTED in host.stdout, 60.0, "the drive's loop")
+        misses_before = _misses(probe)
+        future = client.set_parameters([Parameter("control.Kp_xd", value=0.02)])
+        probe.wait_for(future.done, 10.0, "the set's reply")
+        assert future.result().results[0].successful, future.result().results[0].reason
+        switched = re.compile(r"controller\]: controller rebuilt from sample (\d+)")
+        followed = re.compile(r"model\]: no-load loop with the new values from sample (\d+)")
+        probe.wait_for(lambda: bool(switched.search(host.stdout) and followed.search(host.stdout)), 10.0, "both")
+        k_ctrl, k_model = int(switched.findall(host.stdout)[-1]), int(followed.findall(host.stdout)[-1])
+        probe.spin_for(0.5)  # past the switch
+        misses = _misses(probe) - misses_before
+        print(f"composed: the controller switched at {k_ctrl}, the model at {k_model}; {misses} deadline misses")
+        assert abs(k_ctrl - k_model) <= 1, (k_ctrl, k_model)
+        assert "applies late" not in host.stdout
+        assert misses == 0, host.stdout[-3000:]
 
 
 def test_servo_and_recorder_started_by_hand_from_the_shipped_file_equal_offline(tmp_path: Path) -> None:

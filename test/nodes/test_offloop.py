@@ -2,9 +2,13 @@
 
 from __future__ import annotations
 
-import contextlib
 import os
 import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
 
 import pytest
 
@@ -58,9 +62,15 @@ def _fails() -> int:
     raise ConfigError(msg)
 
 
-def test_the_work_runs_in_a_worker_process_under_ordinary_scheduling_and_hands_its_result_or_error_over() -> None:
-    """Not a thread: the check's numpy calls hold the interpreter's lock for milliseconds (nodes.offloop)."""
-    start_workers()
+def _in_a_fresh_process(test: str) -> None:
+    """Run ``test`` (a function of this module) in a new interpreter, which has no thread but its main one."""
+    code = f"import sys; sys.path.insert(0, {str(Path(__file__).parent)!r}); import test_offloop; test_offloop.{test}()"
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=180, check=False)
+    assert done.returncode == 0, done.stderr[-3000:]
+
+
+def worker_runs_jobs_under_ordinary_scheduling_and_hands_results_and_errors_over() -> None:
+    assert start_workers()  # no thread but the main one: forked
     first, second = off_loop(_where).result(timeout=60.0), off_loop(_where).result(timeout=60.0)
     assert first["pid"] != os.getpid() and first["pid"] == second["pid"]  # one process, started once
     assert first["policy"] == os.SCHED_OTHER
@@ -68,12 +78,39 @@ def test_the_work_runs_in_a_worker_process_under_ordinary_scheduling_and_hands_i
     with pytest.raises(ConfigError, match="no gain"):
         off_loop(_fails).result(timeout=60.0)
     assert off_loop(sum, [1, 2, 3]).result(timeout=60.0) == 6  # arguments are handed over too
-
-
-def test_a_live_set_check_off_the_loop_gives_the_decision_the_set_would() -> None:
+    jobs = [off_loop(sum, [i, 1]) for i in range(5)]  # in flight together, each gets its own result
+    assert [j.result(timeout=60.0) for j in reversed(jobs)] == [5, 4, 3, 2, 1]
     config = Config.from_values({"control.Kp_xd": 0.05, "compensation.mode": "model_following"})
     # By repr: NaN fields (no observer's tau_q, the configured gain) are equal there, exactly as floats print.
     assert repr(off_loop(gain_for, config).result(timeout=120.0)) == repr(gain_for(config))
+
+
+def worker_that_was_killed_fails_its_jobs_and_leaves_the_work_to_a_thread() -> None:
+    assert start_workers()
+    pid = off_loop(_where).result(timeout=60.0)["pid"]
+    pending = off_loop(time.sleep, 30.0)  # in the worker when it dies
+    os.kill(pid, signal.SIGKILL)
+    with pytest.raises(RuntimeError, match="worker died"):
+        pending.result(timeout=60.0)
+    assert off_loop(_where).result(timeout=60.0)["pid"] == os.getpid()  # a thread of this process now
+
+
+def test_the_work_runs_in_a_worker_process_under_ordinary_scheduling_and_hands_its_result_or_error_over() -> None:
+    """Not a thread: the check's numpy calls hold the interpreter's lock for milliseconds (nodes.offloop)."""
+    _in_a_fresh_process("worker_runs_jobs_under_ordinary_scheduling_and_hands_results_and_errors_over")
+
+
+def test_a_killed_worker_fails_its_jobs_and_the_work_goes_on_in_a_thread() -> None:
+    _in_a_fresh_process("worker_that_was_killed_fails_its_jobs_and_leaves_the_work_to_a_thread")
+
+
+def test_with_threads_running_no_worker_is_forked_and_a_thread_does_the_work() -> None:
+    """A node built by other code (its DDS threads run): no fork of a process with threads."""
+    threading.Thread(target=time.sleep, args=(5.0,), daemon=True).start()
+    assert not start_workers()
+    assert off_loop(_where).result(timeout=60.0)["pid"] == os.getpid()
+    with pytest.raises(ConfigError, match="no gain"):
+        off_loop(_fails).result(timeout=60.0)
 
 
 def test_the_models_loop_prepared_off_the_loop_goes_on_as_the_offline_no_load_loop() -> None:
@@ -89,13 +126,3 @@ def test_the_models_loop_prepared_off_the_loop_goes_on_as_the_offline_no_load_lo
     traj = trajectory_of(config)
     got = [loop.step(reference_at(traj, j)[0]).state.theta for j in range(100, 150)]
     assert max(abs(g - e) for g, e in zip(got, expected[100:150], strict=True)) <= 1e-12
-
-
-def test_a_killed_worker_is_replaced_by_a_new_one() -> None:
-    start_workers()
-    pid = off_loop(_where).result(timeout=60.0)["pid"]
-    os.kill(pid, signal.SIGKILL)
-    with contextlib.suppress(Exception):  # the pool notices the death at its next job
-        off_loop(_where).result(timeout=60.0)
-    fresh = off_loop(_where).result(timeout=60.0)["pid"]
-    assert fresh != pid and fresh != os.getpid()
