@@ -112,10 +112,10 @@ class ControllerNode(ServoNode):
         self._first_drop_ns: int | None = None
         self._prepared: tuple[Config, GainDecision, PositionController] | None = None
         self._built_from: Config | None = None
-        #: An accepted change, the sample it applies from (core.switch), whether it needs a whole-loop
-        #: check, and that check off the loop (nodes.offloop; None: done in the set), until that sample.
+        #: An accepted change, the sample it applies from (core.switch), whether it takes the long lead, and
+        #: its preparation off the loop (nodes.offloop; None: done in the set), until that sample.
         self._staged: tuple[Config, int, bool, Job[Prepared] | None] | None = None
-        #: The change check_values accepted last: (config, it needs a check, the check off the loop or None).
+        #: The change check_values accepted last: (config, it takes the long lead, its preparation or None).
         self._checked: tuple[Config, bool, Job[Prepared] | None] | None = None
         self._late_from: int | None = None  # the staged change's sample, passed before its check was done
         self.stepped_k = -1  # newest sample the core stepped on (a gap after it: resume)
