@@ -15,10 +15,11 @@ a value of each key that it has not set before, so that every set needs a new ga
 
 The checks run off the loop (nodes.offloop) and each change applies a second later (core.switch).
 
-Reported per key: the reply time seen by the caller (median and max, ms); per kind of window, summed:
-the drive's deadline misses (the ``deadline_misses`` counter of its ``/diagnostics`` status, read at
-the first status after each window's start and end). Every process runs with
-ros_env(force_localhost=True) in a domain of its own.
+Reported per key: the reply time seen by the caller (median and max, ms) and the drive's deadline misses
+from the set to the end of its part of the window; per kind of window, summed, the misses (the
+``deadline_misses`` counter of the drive's ``/diagnostics`` status, read at the first status after each
+part of a window: a quiet window has as many parts as a set window, so both last as long). Every process
+runs with ros_env(force_localhost=True) in a domain of its own.
 """
 
 from __future__ import annotations
@@ -101,19 +102,25 @@ def run(args: argparse.Namespace, tmp: Path) -> dict[str, Any]:
                 raise RuntimeError(msg)
 
         replies: dict[str, list[float]] = {key: [] for key in KEYS}
-        quiet = during = 0
-        window = args.phase_s / args.sets
+        misses: dict[str, int] = dict.fromkeys(KEYS, 0)
+        quiet = 0
+        part = args.phase_s / args.sets / len(KEYS)
         for i in range(args.sets):  # quiet and set windows alternate: the machine's noise hits both alike
-            c0 = fresh_count()
-            probe.spin_for(window)
-            c1 = fresh_count()
-            quiet += c1 - c0
-            end = time.monotonic() + window
+            # Each window in one part per key, each part ended by the next diagnostics status: a set window's
+            # misses are counted per key, and a quiet window lasts as long.
+            count = fresh_count()
+            for _ in KEYS:
+                probe.spin_for(part)
+                now = fresh_count()
+                quiet += now - count
+                count = now
             for key, values in KEYS.items():
+                end = time.monotonic() + part
                 set_once(key, values(i))
-                probe.spin_for(max(0.0, min(window / len(KEYS), end - time.monotonic())))
-            probe.spin_for(max(0.0, end - time.monotonic()))
-            during += fresh_count() - c1
+                probe.spin_for(max(0.0, end - time.monotonic()))
+                now = fresh_count()
+                misses[key] += now - count
+                count = now
     finally:
         for p in procs.values():
             if p.poll() is None:
@@ -131,7 +138,8 @@ def run(args: argparse.Namespace, tmp: Path) -> dict[str, Any]:
         "sets_per_key": args.sets,
         "reply_ms": {k: {"median": statistics.median(v), "max": max(v)} for k, v in replies.items()},
         "deadline_misses_quiet": quiet,
-        "deadline_misses_during_sets": during,
+        "deadline_misses_during_sets": sum(misses.values()),
+        "deadline_misses_by_key": misses,
         "exit_codes": {n: p.returncode for n, p in procs.items()},
     }
 
@@ -147,7 +155,7 @@ def table(result: dict[str, Any], command: str) -> str:
     for key, r in result["reply_ms"].items():
         lines.append(
             f"| sets, {result['sets_per_key']} windows, {result['phase_s']:g} s | `{key}` | {result['sets_per_key']} | "
-            f"{r['median']:.1f} / {r['max']:.1f} | |"
+            f"{r['median']:.1f} / {r['max']:.1f} | {result['deadline_misses_by_key'][key]} |"
         )
     lines.append(
         f"| sets, {result['sets_per_key']} windows, {result['phase_s']:g} s | both | {2 * result['sets_per_key']} | | "

@@ -119,6 +119,7 @@ def test_a_live_gain_set_composed_switches_both_nodes_at_one_sample_and_costs_no
         client = AsyncParameterClient(probe.node, "controller")
         probe.wait_for(client.services_are_ready, 60.0, "the controller's parameter services")
         probe.wait_for(lambda: DRIVE_STARTED in host.stdout, 60.0, "the drive's loop")
+        probe.spin_for(2.0)  # past the start, whose first samples may miss (the model's lead still to come)
         misses_before = _misses(probe)
         future = client.set_parameters([Parameter("control.Kp_xd", value=0.02)])
         probe.wait_for(future.done, 10.0, "the set's reply")

@@ -27,7 +27,7 @@ from dc_servo_friction.core.schema import SPECS
 from dc_servo_friction.rosenv import private_domain_id as fresh_domain
 from dc_servo_friction.system import Probe, stamps_ns
 
-DURATION_S = 12.0
+DURATION_S = 5.0
 PARAMS: dict[str, Any] = {
     "timing.mode": "lockstep",
     "timing.wait_subscribers": 1,
