@@ -12,8 +12,7 @@ The work runs in a process of its own, not in a thread: the check's numpy and sc
 interpreter's lock for milliseconds at a time, which no switch interval breaks up. Measured here with a
 1 kHz loop thread in one process: its wake-ups late by p50 77 us and p99 141 us alone, by p50 545 us and
 p99 4.8 ms while a check ran in a thread beside it. The node's process forks the worker before
-``rclpy.init`` (:func:`start_workers`), and talks to it over one pipe, with no helper thread (a process
-pool's feeder and manager threads took the lock too: a set's reply took 6-7.5 ms instead of 2.6-2.8).
+``rclpy.init`` (:func:`start_workers`), and talks to it over one pipe, with no helper thread.
 The worker runs under ordinary scheduling whatever real-time priority the node has, ignores SIGINT (the
 node handles the stop), and dies with the node (``PR_SET_PDEATHSIG``). Jobs are module-level functions;
 their arguments and results are pickled (a Config, a GainDecision and a controller core: about 3 kB),
@@ -55,13 +54,13 @@ class Job(Generic[T]):
     def done(self) -> bool:
         """Whether the result is here (reads what the worker has sent back, never waits)."""
         if self._outcome is None and self._worker is not None:
-            self._outcome = self._worker.outcome_of(self)
+            self._worker.read(0.0)
         return self._outcome is not None
 
     def result(self, timeout: float | None = None) -> T:
         """The job's value (waiting up to ``timeout`` s, all if None); raises the job's exception."""
         if self._outcome is None and self._worker is not None:
-            self._outcome = self._worker.wait_for(self, timeout)
+            self._worker.read(timeout, until=self)
         if self._outcome is None:
             msg = f"the job did not finish within {timeout} s"
             raise TimeoutError(msg)
@@ -82,7 +81,11 @@ class _Worker:
         self.process.start()
         child.close()
         self.pending: list[Job[Any]] = []
-        self.outcomes: dict[int, tuple[bool, Any]] = {}
+        self.dead = False  # its pipe broke: it died, or is dying
+
+    def alive(self) -> bool:
+        """Whether jobs can go to it."""
+        return not self.dead and self.process.is_alive()
 
     def submit(self, fn: Callable[..., T], args: tuple[Any, ...]) -> Job[T]:
         job: Job[T] = Job(self)
@@ -91,27 +94,24 @@ class _Worker:
             self.pending.append(job)
         return job
 
-    def _read(self, timeout: float | None) -> None:
-        """Take every outcome the worker has sent back (waiting up to ``timeout`` s for one)."""
-        try:
-            while self.pending and self.conn.poll(timeout):
-                self.outcomes[id(self.pending.pop(0))] = self.conn.recv()
-                timeout = 0.0
-        except (EOFError, OSError) as exc:  # the worker died: every job it had fails
-            for job in self.pending:
-                self.outcomes[id(job)] = (False, RuntimeError(f"the live-set worker died: {exc!r}"))
-            self.pending.clear()
+    def read(self, timeout: float | None, until: Job[Any] | None = None) -> None:
+        """Hand every outcome the worker has sent back to its job; wait up to ``timeout`` s for ``until``'s.
 
-    def outcome_of(self, job: Job[Any]) -> tuple[bool, Any] | None:
+        Each outcome goes to the job it answers (the oldest pending one), so a job its node dropped
+        before it finished cannot hand its outcome to another.
+        """
         with _lock:
-            self._read(0.0)
-            return self.outcomes.pop(id(job), None)
-
-    def wait_for(self, job: Job[Any], timeout: float | None) -> tuple[bool, Any] | None:
-        with _lock:
-            if id(job) not in self.outcomes:
-                self._read(timeout)
-            return self.outcomes.pop(id(job), None)
+            try:
+                wait = timeout if until is not None and until in self.pending else 0.0
+                while self.pending and self.conn.poll(wait):
+                    outcome = self.conn.recv()
+                    self.pending.pop(0)._outcome = outcome
+                    wait = timeout if until is not None and until in self.pending else 0.0
+            except (EOFError, OSError) as exc:  # the worker died: every job it had fails
+                self.dead = True
+                for job in self.pending:
+                    job._outcome = (False, RuntimeError(f"the live-set worker died: {exc!r}"))
+                self.pending.clear()
 
 
 def _serve(conn: Any, parent_end: Any, parent: int) -> None:
@@ -150,7 +150,7 @@ def start_workers() -> bool:
     and the work runs in a thread (:func:`off_loop`).
     """
     with _lock:
-        if _workers and _workers[0].process.is_alive():
+        if _workers and _workers[0].alive():
             return True
         _workers.clear()
         if threading.active_count() != 1:
@@ -171,8 +171,11 @@ def off_loop(fn: Callable[..., T], *args: Any) -> Job[T]:
     ``fn`` is a module-level function; its arguments and result are pickled (a Config, a GainDecision
     and a controller core are about 3 kB each). Only the pickling runs in the caller's thread.
     """
-    if _workers and _workers[0].process.is_alive():
-        return _workers[0].submit(fn, args)
+    if _workers and _workers[0].alive():
+        try:
+            return _workers[0].submit(fn, args)
+        except OSError:  # its pipe broke: it died
+            _workers[0].dead = True
     done = threading.Event()
     holder: list[Job[T]] = []
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gc
 import os
 import signal
 import subprocess
@@ -57,6 +58,11 @@ def _where() -> dict[str, int]:
     return {"pid": os.getpid(), "policy": os.sched_getscheduler(0), "nice": os.getpriority(os.PRIO_PROCESS, 0)}
 
 
+def _slow_value(value: str) -> str:
+    time.sleep(0.01)
+    return value
+
+
 def _fails() -> int:
     msg = "no gain"
     raise ConfigError(msg)
@@ -80,6 +86,11 @@ def worker_runs_jobs_under_ordinary_scheduling_and_hands_results_and_errors_over
     assert off_loop(sum, [1, 2, 3]).result(timeout=60.0) == 6  # arguments are handed over too
     jobs = [off_loop(sum, [i, 1]) for i in range(5)]  # in flight together, each gets its own result
     assert [j.result(timeout=60.0) for j in reversed(jobs)] == [5, 4, 3, 2, 1]
+    # A job its node dropped (a newer set replaced the change) never hands its outcome to another.
+    for _ in range(20):
+        off_loop(_slow_value, "dropped")
+        gc.collect()
+        assert off_loop(_slow_value, "kept").result(timeout=60.0) == "kept"
     config = Config.from_values({"control.Kp_xd": 0.05, "compensation.mode": "model_following"})
     # By repr: NaN fields (no observer's tau_q, the configured gain) are equal there, exactly as floats print.
     assert repr(off_loop(gain_for, config).result(timeout=120.0)) == repr(gain_for(config))
