@@ -66,6 +66,13 @@ class Cluster:
         return {f"{p.name}#{i}": p.stop(send=False) for i, p in enumerate(self.procs)}
 
 
+def next_drive_misses(probe: Any) -> int:
+    """The drive's deadline misses in its next ``diagnostics`` status (the probe must record that topic)."""
+    n = len(probe.diagnostics_of("drive"))
+    probe.wait_for(lambda: len(probe.diagnostics_of("drive")) > n, 10.0, "a drive diagnostics status")
+    return int(probe.diagnostics_of("drive")[-1]["deadline_misses"])
+
+
 def no_traceback(*texts: str) -> bool:
     """True if none of the texts holds a Python traceback."""
     return not any("Traceback" in t for t in texts)

@@ -23,7 +23,7 @@ import pytest
 pytest.importorskip("rclpy")
 
 from diagnostic_msgs.msg import DiagnosticArray
-from nodes_support import Cluster, no_traceback, ros_args, wait_until
+from nodes_support import Cluster, next_drive_misses, no_traceback, ros_args, wait_until
 
 from dc_servo_friction.bag.align import read_bag
 from dc_servo_friction.contract import DRIVE_STARTED, PROCESS_NODES_KEY, timing_reports_in
@@ -34,7 +34,7 @@ from dc_servo_friction.core.schema import load_config_file
 from dc_servo_friction.nodes.servo import parse_nodes
 from dc_servo_friction.rosenv import private_domain_id as fresh_domain
 from dc_servo_friction.rosenv import ros_env
-from dc_servo_friction.system import Probe, ServoSystem
+from dc_servo_friction.system import ServoSystem
 from dc_servo_friction.system.plan import node_command
 
 SHIPPED = Path(__file__).resolve().parents[2] / "config" / "dc_servo.yaml"
@@ -93,13 +93,6 @@ def test_composed_realtime_run_keeps_every_sample_and_each_node_reports(tmp_path
     assert rms <= 1.2 * expected, f"tracking RMS {rms:.3g} rad, {expected:.3g} offline: the loop does not control"
 
 
-def _misses(probe: Probe) -> int:
-    """The drive's deadline misses in its next diagnostics status."""
-    n = len(probe.diagnostics_of("drive"))
-    probe.wait_for(lambda: len(probe.diagnostics_of("drive")) > n, 10.0, "a drive diagnostics status")
-    return int(probe.diagnostics_of("drive")[-1]["deadline_misses"])
-
-
 def test_a_live_gain_set_composed_switches_both_nodes_at_one_sample_and_never_stalls_the_loop(tmp_path: Path) -> None:
     """The default layout of `dc-servo run`: the set's callback shares the executor with the drive.
 
@@ -123,7 +116,7 @@ def test_a_live_gain_set_composed_switches_both_nodes_at_one_sample_and_never_st
         probe.wait_for(client.services_are_ready, 60.0, "the controller's parameter services")
         probe.wait_for(lambda: DRIVE_STARTED in host.stdout, 60.0, "the drive's loop")
         probe.spin_for(2.0)  # past the start, whose first samples may miss (the model's lead still to come)
-        misses_before = _misses(probe)
+        misses_before = next_drive_misses(probe)
         safe_before = host.stdout.count("SAFE STATE")
         future = client.set_parameters([Parameter("control.Kp_xd", value=0.02)])
         probe.wait_for(future.done, 10.0, "the set's reply")
@@ -133,7 +126,7 @@ def test_a_live_gain_set_composed_switches_both_nodes_at_one_sample_and_never_st
         probe.wait_for(lambda: bool(switched.search(host.stdout) and followed.search(host.stdout)), 10.0, "both")
         k_ctrl, k_model = int(switched.findall(host.stdout)[-1]), int(followed.findall(host.stdout)[-1])
         probe.spin_for(0.5)  # past the switch
-        misses = _misses(probe) - misses_before
+        misses = next_drive_misses(probe) - misses_before
         print(f"composed: the controller switched at {k_ctrl}, the model at {k_model}; {misses} deadline misses")
         assert abs(k_ctrl - k_model) <= 1, (k_ctrl, k_model)
         assert "applies late" not in host.stdout

@@ -40,7 +40,7 @@ import pytest
 pytest.importorskip("rclpy")
 
 from diagnostic_msgs.msg import DiagnosticArray
-from nodes_support import Cluster, no_traceback
+from nodes_support import Cluster, next_drive_misses, no_traceback
 from sensor_msgs.msg import JointState
 
 from dc_servo_friction.contract import JOINT_TOPICS
@@ -334,7 +334,7 @@ def test_a_live_set_applies_from_one_sample_on_the_controller_and_the_model_and_
         client = AsyncParameterClient(probe.node, "controller")
         probe.wait_for(client.services_are_ready, WAIT_S, "the controller's parameter services")
         safe_before = drive.stderr.count("SAFE STATE")
-        misses_before = _next_misses(probe)
+        misses_before = next_drive_misses(probe)
         before = _newest_k(probe, rec["drive/state"])
         future = client.set_parameters([Parameter(key, value=value)])
         probe.wait_for(future.done, 10.0, "the set's reply")
@@ -354,16 +354,9 @@ def test_a_live_set_applies_from_one_sample_on_the_controller_and_the_model_and_
         # The drive's deadline misses from the set to past the switch (its counter, to a status after it), for
         # the record: on this shared machine a quiet window of that length has some now and then, so how many
         # a set costs is measured by benchmarks/bench_params.py, per key, against as many quiet windows.
-        misses = _next_misses(probe) - misses_before
+        misses = next_drive_misses(probe) - misses_before
         print(f"drive deadline misses from the set of {key} to past the switch: {misses}")
         loop.stop_all_exit_0()
-
-
-def _next_misses(probe: Probe) -> int:
-    """The drive's deadline misses in its next diagnostics status (published once a period of them)."""
-    n = len(probe.diagnostics_of("drive"))
-    probe.wait_for(lambda: len(probe.diagnostics_of("drive")) > n, 5.0, "a drive diagnostics status")
-    return int(probe.diagnostics_of("drive")[-1]["deadline_misses"])
 
 
 def test_u_comp_fades_out_without_a_jump_after_the_model_is_killed(tmp_path: Path) -> None:
