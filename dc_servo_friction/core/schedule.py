@@ -366,11 +366,10 @@ class GainDecision:
         return text
 
 
-def scheduled_kp(drive: DriveParams, control: ControlParams, scale_rad: float) -> float:
-    """The gain [V/rad] :func:`schedule_gain` decides, without the margins at it.
-
-    Once the loop's margin limit is cached this costs microseconds: a live set compares it
-    (core.engine.decision_inputs) inside its callback.
+def _scheduled(
+    drive: DriveParams, control: ControlParams, scale_rad: float
+) -> tuple[float, float, float, ControlParams]:
+    """(Kp, requested, margin limit [V/rad], the loop's key): what :func:`schedule_gain` and :func:`scheduled_kp` share.
 
     Raises:
         ConfigError: the policy is ``refuse`` and the scheduled gain violates the margins.
@@ -379,7 +378,7 @@ def scheduled_kp(drive: DriveParams, control: ControlParams, scale_rad: float) -
     loop = _loop_key(control)
     limit = _max_gain(drive, loop)
     if req <= limit:
-        return req
+        return req, req, limit, loop
     if control.stability_policy == "refuse":
         m = _margins(req, drive, loop)
         msg = (
@@ -389,7 +388,19 @@ def scheduled_kp(drive: DriveParams, control: ControlParams, scale_rad: float) -
             f"{limit:.4g} V/rad (control.stability_policy = refuse)"
         )
         raise ConfigError(msg)
-    return limit
+    return limit, req, limit, loop
+
+
+def scheduled_kp(drive: DriveParams, control: ControlParams, scale_rad: float) -> float:
+    """The gain [V/rad] :func:`schedule_gain` decides, without the margins at it.
+
+    Once the loop's margin limit is cached this costs microseconds: a live set compares it
+    (core.engine.decision_inputs) inside its callback.
+
+    Raises:
+        ConfigError: the policy is ``refuse`` and the scheduled gain violates the margins.
+    """
+    return _scheduled(drive, control, scale_rad)[0]
 
 
 @functools.lru_cache(maxsize=64)
@@ -402,8 +413,5 @@ def schedule_gain(drive: DriveParams, control: ControlParams, scale_rad: float) 
     Raises:
         ConfigError: the policy is ``refuse`` and the scheduled gain violates the margins.
     """
-    kp = scheduled_kp(drive, control, scale_rad)
-    req = requested_gain(control, scale_rad)
-    loop = _loop_key(control)
-    limit = _max_gain(drive, loop)
+    kp, req, limit, loop = _scheduled(drive, control, scale_rad)
     return GainDecision(kp, req, limit, kp < req, _margins(kp, drive, loop))

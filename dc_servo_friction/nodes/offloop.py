@@ -176,35 +176,30 @@ def off_loop(fn: Callable[..., T], *args: Any) -> Job[T]:
             return _workers[0].submit(fn, args)
         except OSError:  # its pipe broke: it died
             _workers[0].dead = True
-    done = threading.Event()
-    holder: list[Job[T]] = []
-
-    def run() -> None:
-        try:
-            holder.append(Job(None, (True, fn(*args))))
-        except Exception as exc:
-            holder.append(Job(None, (False, exc)))
-        done.set()
-
-    threading.Thread(target=run, name="live-set check", daemon=True).start()
-    return _ThreadJob(done, holder)
+    return _ThreadJob(fn, args)
 
 
 class _ThreadJob(Job[T]):
-    """A job run in a thread (no worker process here)."""
+    """A job run in a thread of its own (no worker process here)."""
 
-    def __init__(self, event: threading.Event, holder: list[Job[T]]) -> None:
+    def __init__(self, fn: Callable[..., T], args: tuple[Any, ...]) -> None:
         super().__init__(None)
-        self._event, self._holder = event, holder
+        self._finished = threading.Event()
+        threading.Thread(target=self._run, args=(fn, args), name="live-set check", daemon=True).start()
+
+    def _run(self, fn: Callable[..., T], args: tuple[Any, ...]) -> None:
+        try:
+            self._outcome = (True, fn(*args))
+        except Exception as exc:  # handed to whoever takes the result
+            self._outcome = (False, exc)
+        self._finished.set()
 
     def done(self) -> bool:
-        return self._event.is_set()
+        return self._finished.is_set()
 
     def result(self, timeout: float | None = None) -> T:
-        if not self._event.wait(timeout):
-            msg = f"the job did not finish within {timeout} s"
-            raise TimeoutError(msg)
-        return self._holder[0].result()
+        self._finished.wait(timeout)
+        return super().result(timeout)
 
 
 def plan_check(config: Config, base: Config | None, *, running: bool, lockstep: bool) -> tuple[bool, bool]:
