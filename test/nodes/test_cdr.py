@@ -16,7 +16,8 @@ from sensor_msgs.msg import JointState
 from dc_servo_friction.nodes.cdr import WireJointState, decode_joint_state
 
 #: ROS strings are C strings: no NUL inside.
-text = st.text(alphabet=st.characters(blacklist_characters="\x00"), max_size=12)
+# A ROS string is UTF-8 without NUL: no lone surrogates (rclpy cannot encode them, so no message holds one).
+text = st.text(alphabet=st.characters(blacklist_characters="\x00", blacklist_categories=("Cs",)), max_size=12)
 doubles = st.lists(st.floats(allow_nan=True, allow_infinity=True, width=64), max_size=4)
 
 
