@@ -10,14 +10,11 @@ from __future__ import annotations
 import json
 import signal
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rcl_interfaces.msg import SetParametersResult
-from rclpy.node import Node
-from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile
 from rclpy.subscription import Subscription
 from sensor_msgs.msg import JointState
@@ -31,11 +28,11 @@ from dc_servo_friction.contract import (
     timing_report_line,
     topic_path,
 )
-from dc_servo_friction.core.params import Config
-from dc_servo_friction.core.schema import SPECS, ConfigError, Value, keys_for_node, owned_keys
-from dc_servo_friction.core.timing import NS_PER_S, Gate, StampGate, Stats, TimingParams
+from dc_servo_friction.core.schema import owned_keys
+from dc_servo_friction.core.timing import NS_PER_S, Gate, StampGate, Stats
 from dc_servo_friction.nodes.cdr import decode_joint_state
 from dc_servo_friction.nodes.host import ONCE, Steps
+from dc_servo_friction.nodes.livesets import LiveSets
 from dc_servo_friction.nodes.messages import (
     MAX_JOINT_STATE_BYTES,
     check_joint_state,
@@ -46,8 +43,8 @@ from dc_servo_friction.nodes.messages import (
     time_ns,
 )
 from dc_servo_friction.nodes.owner import OwnerFollow
-from dc_servo_friction.nodes.parameters import changed_values, descriptor, start_values
 from dc_servo_friction.nodes.peers import subscribed_nodes
+from dc_servo_friction.nodes.settable import SettableNode
 from dc_servo_friction.nodes.twins import INSTANCE_KEY, LISTEN_S, TwinWatch
 
 #: The node that records every data topic (waited for by name in lock-step).
@@ -57,13 +54,10 @@ if TYPE_CHECKING:
     from dc_servo_friction.nodes.process import StopFlag
 
 
-class ServoNode(Node):
-    """Base of the five nodes: their schema parameters, Config, TimingParams, input checks and diagnostics.
+class ServoNode(SettableNode):
+    """Base of the five nodes: their schema parameters (nodes.settable), input checks and diagnostics.
 
     Attributes:
-        values: The node's parameter values by key (exactly :func:`keys_for_node` of its name).
-        config: The experiment Config of those values (other keys at their defaults: unused).
-        timing: The typed ``timing.*`` values, rebuilt after every accepted change.
         epoch_ns: ROS time of the drive's sample 0 [ns]: a header stamp is epoch + t_k (contract).
             0 in lock-step; in real time the drive's, from ``drive/epoch`` (None until it arrived).
     """
@@ -76,24 +70,13 @@ class ServoNode(Node):
     HOSTS_HOUSEKEEPING = False
 
     def __init__(self, name: str) -> None:
-        """Declare the node's schema parameters (validated by the core) and the diagnostics publisher.
+        """Declare the node's schema parameters (nodes.settable) and the diagnostics publisher.
 
         Raises:
             ConfigError: an override (params file or ``-p``) is invalid; the message names it.
         """
         super().__init__(name)
-        overrides: Mapping[str, Parameter] = getattr(self, "_parameter_overrides", {})
-        self.values = start_values(keys_for_node(name), overrides)
-        self.config = Config.from_values(self.values)
-        self.timing = TimingParams.from_values(self.values)
         self.epoch_ns: int | None = 0 if self.timing.lockstep else None
-        for key, value in self.values.items():
-            self.declare_parameter(key, value, descriptor(SPECS[key]), ignore_override=True)
-        self._pending: tuple[dict[str, Value], Config] | None = None
-        #: Log lines waiting for :meth:`flush_notes`.
-        self.notes: list[str] = []
-        self.add_on_set_parameters_callback(self._on_set_parameters)
-        self.add_post_set_parameters_callback(self._after_set_parameters)
         owned = owned_keys(name)
         #: Where another node owns some of this node's keys: takes its values (nodes.owner).
         self.owner_follow = OwnerFollow(self, *owned) if owned is not None else None
@@ -119,6 +102,8 @@ class ServoNode(Node):
         #: Set by the process (nodes.process.run_node): a refusal stops the loop through it.
         self.stop_flag: StopFlag | None = None
         self.twins = TwinWatch(self, self._refuse)
+        #: Sets while the real-time loop runs: checked off the loop, taken at a sample boundary (nodes.livesets).
+        self.live_sets = LiveSets(self)
 
     def executor_kind(self) -> str:
         """The executor of this node alone in its process: :data:`EXECUTOR` (the followers: by timing mode)."""
@@ -129,57 +114,6 @@ class ServoNode(Node):
         self.get_logger().error(line)
         if self.stop_flag is not None:
             self.stop_flag.set(signal.SIGTERM)
-
-    # ---- parameters -------------------------------------------------------------------------
-    def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
-        if self.owner_follow is not None and (why := self.owner_follow.refusal(p.name for p in params)):
-            self._pending = None
-            return SetParametersResult(successful=False, reason=why)
-        try:
-            new, config = changed_values(self.values, params, self.config)
-            self.check_values(config)
-        except ConfigError as exc:
-            self._pending = None
-            return SetParametersResult(successful=False, reason=str(exc))
-        except Exception as exc:  # a check that fails unexpectedly still answers the caller: refused
-            self._pending = None
-            reason = f"the check of the new values failed: {type(exc).__name__}: {exc}"
-            self.get_logger().error(f"parameter set refused: {reason}")
-            return SetParametersResult(successful=False, reason=reason)
-        self._pending = new, config
-        return SetParametersResult(successful=True)
-
-    def _after_set_parameters(self, params: list[Parameter]) -> None:
-        if self._pending is None:
-            return
-        (new, config), self._pending = self._pending, None
-        if new == self.values:
-            return
-        self.values = new
-        self.config = config
-        self.timing = TimingParams.from_values(new)
-        self.apply_config(self.config)
-        self.note_later(f"parameters changed: {', '.join(p.name for p in params)}")
-
-    def note_later(self, line: str) -> None:
-        """Log ``line`` (INFO) off the sample path: at :meth:`flush_notes`.
-
-        A log call costs about half a millisecond of Python here; a parameter set must not spend
-        it before the next sample is answered.
-        """
-        self.notes.append(line)
-
-    def flush_notes(self) -> None:
-        """Log the lines of :meth:`note_later` (the loop calls it where a delay costs nothing)."""
-        notes, self.notes = self.notes, []
-        for line in notes:
-            self.get_logger().info(line)
-
-    def check_values(self, config: Config) -> None:
-        """Extra node-specific validation of the Config of a whole new set of values (raise ConfigError)."""
-
-    def apply_config(self, config: Config) -> None:
-        """Rebuild the node's core objects after a validated runtime change (``self.timing`` is new already)."""
 
     # ---- topics -----------------------------------------------------------------------------
     def data_publisher(self, msg_type: Any, topic: str) -> Any:

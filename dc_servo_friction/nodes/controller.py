@@ -56,8 +56,9 @@ from dc_servo_friction.core.switch import SWITCH_LEAD_S, switch_sample
 from dc_servo_friction.core.timing import NS_PER_S, Gate, StampGate, sample_of
 from dc_servo_friction.nodes.base import ServoNode
 from dc_servo_friction.nodes.host import BATCH, ONCE, Steps
+from dc_servo_friction.nodes.livesets import CheckSpec
 from dc_servo_friction.nodes.messages import check_joint_state, data_qos, joint_state, stamp_of, state_qos, time_ns
-from dc_servo_friction.nodes.offloop import Job, accepted_for, off_loop, plan_check
+from dc_servo_friction.nodes.offloop import Job, accepted_for, off_loop, plan_check, warm_up
 from dc_servo_friction.nodes.process import StopFlag, run_node
 
 #: Lock-step: how long [s] a fresh controller waits for sample 0 before it answers a later first sample.
@@ -66,6 +67,8 @@ JOIN_S = 2.0
 Model = tuple[float, float] | None
 #: A change's gain decision and core controller.
 Prepared = tuple[GainDecision, PositionController]
+#: What the check of a change keeps: (long lead, prepared off the loop, its preparation or None).
+Kept = tuple[bool, bool, Prepared | None]
 
 
 def prepare(config: Config) -> Prepared:
@@ -81,6 +84,22 @@ def prepare(config: Config) -> Prepared:
     except ValueError as exc:
         msg = f"{exc} ({decision.describe()})"
         raise ConfigError(msg) from None
+
+
+def check_change(
+    config: Config, base: Config | None, built_from: Config | None, running: bool, lockstep: bool
+) -> Kept:
+    """A runtime change must give a valid gain schedule and controller, as at start-up.
+
+    In a running real-time loop the change is prepared off the loop where that cannot refuse it
+    (nodes.offloop.plan_check); otherwise here, and a failing check refuses the set.
+
+    Returns:
+        (it takes the long lead, it is prepared off the loop, its decision and core: None if prepared
+        off the loop or if ``config`` is the running one's).
+    """
+    lead, off = plan_check(config, base, running=running, lockstep=lockstep)
+    return lead, off, None if off or config == built_from else prepare(config)
 
 
 def _loop_of(config: Config) -> Config:
@@ -147,23 +166,27 @@ class ControllerNode(ServoNode):
         self._command_timeout_s = float(self.timing.command_timeout)
         if self.uses_model and self.sub_model is None:
             self.sub_model = self.subscribe_joint_states("model/state", self._on_model, data_qos())
+        if not self.defers_sets():  # built here, not by the worker: its caches learn this loop
+            warm_up(config)
         return not keep
 
-    def check_values(self, config: Config) -> None:
-        """A runtime change must give a valid gain schedule and controller, as at start-up (kept for the apply).
+    def defers_sets(self) -> bool:
+        """A set waits for a sample boundary (nodes.livesets) while the real-time loop runs."""
+        return not self.lockstep and self.stepped_k >= 0
 
-        In a running real-time loop the change is prepared off the loop where that cannot refuse it
-        (nodes.offloop.plan_check); otherwise here, and a failing check refuses the set.
-        """
+    def check_spec(self) -> CheckSpec:
+        """:func:`check_change` from the staged (else the running) loop, as at start-up (kept for the apply)."""
         base = self._staged[0] if self._staged is not None else self._built_from
-        lead, off = plan_check(config, base, running=self.stepped_k >= 0, lockstep=self.lockstep)
+        return check_change, (base, self._built_from, self.stepped_k >= 0, self.lockstep)
+
+    def keep_check(self, config: Config, kept: Kept) -> None:
+        """Keep the check's decision for :meth:`apply_config`; a change prepared off the loop starts there."""
+        lead, off, prepared = kept
         if off:
             self._checked = (config, True, off_loop(prepare, config))
             return
-        if config == self._built_from:  # no experiment key changed (e.g. timing.*): the running core stays
-            self._prepared = (config, self.decision, self.ctrl)
-        else:
-            self._prepared = (config, *prepare(config))
+        # None: no experiment key changed (e.g. timing.*): the running core stays
+        self._prepared = (config, self.decision, self.ctrl) if prepared is None else (config, *prepared)
         self._checked = (config, lead, None)
 
     def apply_config(self, config: Config) -> None:
@@ -181,6 +204,11 @@ class ControllerNode(ServoNode):
         # sample the model takes, and replaces this one when it comes back (_on_parameter_event).
         self._staged = (config, self._switch_sample(self.get_clock().now().nanoseconds, checked), checked, job)
         self._late_from = None
+
+    def read_ahead(self) -> None:
+        """The staged change's preparation is read (unpickled: about a millisecond) at a slot, not at the switch."""
+        if self._staged is not None and self._staged[3] is not None:
+            self._staged[3].done()
 
     def _switch_sample(self, change_ns: int, checked: bool) -> int:
         change = None if self.epoch_ns is None else change_ns - self.epoch_ns
@@ -218,10 +246,10 @@ class ControllerNode(ServoNode):
                 self.get_logger().error(f"the change cannot be applied, the previous loop runs on: {exc}")
                 return
         at = "" if k is None else f" from sample {k}"
-        if self._build(config):
-            self.note_later(f"controller rebuilt{at}: {self.ctrl.mode}: {self.decision.describe()}")
-        else:
-            self.note_later(f"gain unchanged, controller state kept{at}: {self.decision.describe()}")
+        rebuilt = self._build(config)
+        what = f"controller rebuilt{at}: {self.ctrl.mode}" if rebuilt else f"gain unchanged, controller state kept{at}"
+        decision = self.decision
+        self.note_later(lambda: f"{what}: {decision.describe()}")  # described when logged, off the switch
 
     # ---- inputs -----------------------------------------------------------------------------
     def _on_model(self, msg: JointState) -> None:
@@ -339,8 +367,7 @@ class ControllerNode(ServoNode):
         c.position, c.effort = [out.error], [out.u_comp]
         self.pub_comp.publish(c)
         self.samples += 1
-        if self.notes:
-            self.flush_notes()  # now: the answer is out, the next sample is a period away
+        self.at_slot()  # the answer is out, the next sample is a period away
         if self.uses_model:
             for old in [j for j in self.model_samples if j <= k]:
                 del self.model_samples[old]
@@ -396,6 +423,7 @@ class ControllerNode(ServoNode):
             if now - self._last_state_ns > period * NS_PER_S:
                 self._last_state_ns = now
                 self.get_logger().info(f"waiting for drive/state (newest sample {self.last_k})")
+            self.live_sets.poll(now)
             self.maybe_publish_diagnostics(now)
         return 0
 

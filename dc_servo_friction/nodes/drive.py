@@ -68,6 +68,7 @@ from dc_servo_friction.core.timing import (
 from dc_servo_friction.nodes.base import ServoNode
 from dc_servo_friction.nodes.command_sources import CommandSources
 from dc_servo_friction.nodes.host import ONCE, POLL, Steps, Wait
+from dc_servo_friction.nodes.livesets import CheckSpec
 from dc_servo_friction.nodes.messages import check_joint_state, epoch_qos, input_qos, joint_state, stamp_of
 from dc_servo_friction.nodes.peers import wait_for_peers
 from dc_servo_friction.nodes.process import StopFlag, run_node
@@ -81,6 +82,11 @@ REOFFER_S = 0.5
 LATE_PUBLISH_MAX = 16
 #: Real time: the epoch (ROS time of sample 0) is a whole multiple of this [ns], so stamps read plainly.
 EPOCH_QUANTUM_NS = 1_000_000
+
+
+def check_plant(config: Config, dt_s: float) -> None:
+    """The plant of ``config`` must be finite, as at start-up (core.drive.DcDrive refuses it)."""
+    DcDrive(config.drive, config.friction, dt_s)
 
 
 class DriveNode(ServoNode):
@@ -130,9 +136,13 @@ class DriveNode(ServoNode):
         self.counters["stale_commands"] = 0
 
     # ---- configuration ----------------------------------------------------------------------
-    def check_values(self, config: Config) -> None:
+    def check_spec(self) -> CheckSpec:
         """A runtime change must give a finite plant, as at start-up (core.drive.DcDrive refuses it)."""
-        DcDrive(config.drive, config.friction, self.dt_s)
+        return check_plant, (self.dt_s,)
+
+    def defers_sets(self) -> bool:
+        """A set waits for the chores of a sample (nodes.livesets) while the real-time loop runs."""
+        return self._tick is not None
 
     def apply_config(self, config: Config) -> None:
         """New plant parameters keep the plant's state (theta, omega, i_A, z)."""
@@ -269,6 +279,7 @@ class DriveNode(ServoNode):
             if node.notes or node.diagnostics_due(now):
                 node.maybe_publish_diagnostics(now, slack=True)
                 return
+        self.live_sets.slot()
 
     def status(self) -> tuple[int, str]:
         """ERROR for a plant fault or two sources, WARN in the safe state, else the last second's in-time level."""

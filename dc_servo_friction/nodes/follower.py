@@ -81,6 +81,10 @@ class FollowerNode(ServoNode):
         self.traj = trajectory_of(config)
         self.gate = StampGate(self.dt_s, self.timing.stamp_tolerance)
 
+    def defers_sets(self) -> bool:
+        """A set waits for a sample boundary (nodes.livesets) while the real-time loop follows the drive."""
+        return not self.timing.lockstep and self.last_k >= 0
+
     # ---- hooks ------------------------------------------------------------------------------
     def publish_upto(self, k: int) -> None:
         """Publish everything due once drive sample ``k`` is (subclasses)."""
@@ -148,9 +152,11 @@ class FollowerNode(ServoNode):
             if due is not None and now >= due:
                 self.due = None
                 self.publish_upto(self.last_k)
+                self.at_slot()  # a period of slack follows its samples
             if now - self._last_state_ns > self.timing.peer_log_period * NS_PER_S:
                 self._last_state_ns = now
                 self.get_logger().info(f"waiting for drive/state (newest sample {self.last_k})")
+            self.live_sets.poll(now)
             self.maybe_publish_diagnostics(now)
             if self.after_spin(now):
                 break

@@ -38,8 +38,9 @@ from dc_servo_friction.core.reference import reference_at, trajectory_of
 from dc_servo_friction.core.switch import switch_sample
 from dc_servo_friction.core.timing import stamp_ns
 from dc_servo_friction.nodes.follower import FollowerNode, shed_backlog
+from dc_servo_friction.nodes.livesets import CheckSpec
 from dc_servo_friction.nodes.messages import joint_state
-from dc_servo_friction.nodes.offloop import Job, off_loop, plan_check
+from dc_servo_friction.nodes.offloop import Job, off_loop, plan_check, warm_up
 from dc_servo_friction.nodes.process import run_node
 
 
@@ -54,6 +55,19 @@ def noload_at(config: Config, k: int) -> NoLoadLoop:
     for j in range(k):
         loop.step(reference_at(traj, j)[0])
     return loop
+
+
+def check_change(config: Config, base: Config | None, running: bool, lockstep: bool) -> tuple[bool, bool]:
+    """A runtime change must also give a valid gain schedule (as the controller checks it: nodes.controller).
+
+    Returns:
+        (it takes the long lead, it is prepared off the loop): where it is (nodes.offloop.plan_check),
+        the work starts in :meth:`ModelNode.apply_config`, which knows the change's sample.
+    """
+    lead, off = plan_check(config, base, running=running, lockstep=lockstep)
+    if not off:
+        gain_for(config)
+    return lead, off
 
 
 class ModelNode(FollowerNode):
@@ -81,18 +95,17 @@ class ModelNode(FollowerNode):
         self.loop_config = config
         self.next = 0  # next model sample to compute
         self.publish_floor = -1  # first sample to publish (set by the first drive sample)
+        if not self.defers_sets():  # built here, not by the worker: its caches learn this loop
+            warm_up(config)
 
-    def check_values(self, config: Config) -> None:
-        """A runtime change must also give a valid gain schedule (as the controller checks it: nodes.controller).
-
-        Where it is prepared off the loop (nodes.offloop.plan_check) the work starts in :meth:`apply_config`,
-        which knows the change's sample.
-        """
+    def check_spec(self) -> CheckSpec:
+        """:func:`check_change` from the staged (else the running) loop."""
         base = self._staged[0] if self._staged is not None else self.loop_config
-        lead, off = plan_check(config, base, running=self.last_k >= 0, lockstep=self.timing.lockstep)
-        if not off:
-            gain_for(config)
-        self._checked = (config, lead, off)
+        return check_change, (base, self.last_k >= 0, self.timing.lockstep)
+
+    def keep_check(self, config: Config, kept: tuple[bool, bool]) -> None:
+        """Keep (long lead, prepared off the loop) for :meth:`apply_config`, which starts the work off the loop."""
+        self._checked = (config, *kept)
 
     def apply_config(self, config: Config) -> None:
         """The no-load loop with the new values from the change's sample on (see the module docstring).
@@ -115,6 +128,11 @@ class ModelNode(FollowerNode):
         self._staged = (config, k, checked, job)
         self.note_later(f"no-load loop with the new values from sample {k}")
         self._advance(upto - 1)
+
+    def read_ahead(self) -> None:
+        """The staged change's no-load loop is read (unpickled) at a slot, not at the switch."""
+        if self._staged is not None and self._staged[3] is not None:
+            self._staged[3].done()
 
     def _switch(self) -> None:
         """Replay the no-load loop from sample 0 with the staged values; publish from their sample on."""

@@ -179,6 +179,17 @@ def off_loop(fn: Callable[..., T], *args: Any) -> Job[T]:
     return _ThreadJob(fn, args)
 
 
+def warm_up(config: Config) -> None:
+    """Compute the start loop's decision inputs in the worker process (nothing where there is none).
+
+    The worker was forked before the node built its loop, so its caches are empty: the first live
+    set's check (:func:`plan_check` of the running loop) would search the margins again there, about
+    100 ms. A node sends its start Config once; the check then finds them cached.
+    """
+    if _workers and _workers[0].alive():
+        off_loop(decision_inputs, config)
+
+
 class _ThreadJob(Job[T]):
     """A job run in a thread of its own (no worker process here)."""
 
@@ -208,8 +219,9 @@ def plan_check(config: Config, base: Config | None, *, running: bool, lockstep: 
     ``off``: the change is prepared off the loop (the gain decision, with its whole-loop check where the
     decision's inputs changed, core.engine.decision_inputs; the controller's new core): in a running
     real-time loop, under ``control.stability_policy = clamp`` (the guard then cannot refuse), with a
-    positive scheduled gain (the one refusal left, made in the set). Otherwise it is prepared in the
-    set's callback, and a failure refuses the set.
+    positive scheduled gain (the one refusal left, made in the set's check). Otherwise it is prepared in
+    the set's check, and a failure refuses the set (while a real-time loop runs, that check runs off the
+    loop too: nodes.livesets).
     ``lead``: the change applies :data:`~dc_servo_friction.core.switch.SWITCH_LEAD_S` after the set, the
     time the preparation has: where it runs off the loop, and where the decision's inputs change.
     A change of no experiment key (``config == base``) needs neither.

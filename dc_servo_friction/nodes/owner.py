@@ -118,8 +118,17 @@ class OwnerFollow:
             for p in (*event.new_parameters, *event.changed_parameters)
             if p.name in self.keys
         }
-        if values:
-            self.adopt(values, "a change", time_ns(event.stamp))
+        differ = self._differ(values)
+        if not differ:
+            return
+        stamp = time_ns(event.stamp)
+        if self.node.defers_sets():  # checked off the loop, set at a sample boundary (nodes.livesets)
+            self.node.live_sets.submit(_params(differ), lambda: self._set(differ, "a change", stamp))
+        else:
+            self._set(differ, "a change", stamp)
+
+    def _differ(self, values: Mapping[str, Value | None]) -> dict[str, Value]:
+        return {k: v for k, v in values.items() if k in self._settable and v is not None and v != self.node.values[k]}
 
     def adopt(self, values: Mapping[str, Value | None], what: str, stamp_ns: int | None = None) -> bool:
         """Set the owner's ``values`` on this node (one atomic set, through its checks); True if applied.
@@ -127,13 +136,14 @@ class OwnerFollow:
         ``stamp_ns`` is the ROS time of the owner's change (its event's stamp), None for start values:
         the node reads it as :attr:`change_stamp_ns` while it applies the values.
         """
-        differ = {k: v for k, v in values.items() if k in self._settable and v is not None and v != self.node.values[k]}
-        if not differ:
-            return True
+        differ = self._differ(values)
+        return self._set(differ, what, stamp_ns) if differ else True
+
+    def _set(self, differ: Mapping[str, Value], what: str, stamp_ns: int | None) -> bool:
         self._applying = True
         self.change_stamp_ns = stamp_ns
         try:
-            result = self.node.set_parameters_atomically([Parameter(k, value=v) for k, v in differ.items()])
+            result = self.node.set_parameters_atomically(_params(differ))
         finally:
             self._applying = False
             self.change_stamp_ns = None
@@ -144,3 +154,7 @@ class OwnerFollow:
         self.node.count("owner_values_refused")
         self.node.get_logger().error(f"cannot follow {self.owner}, {what} ({listed}): {result.reason}")
         return False
+
+
+def _params(values: Mapping[str, Value]) -> list[Parameter]:
+    return [Parameter(k, value=v) for k, v in values.items()]
