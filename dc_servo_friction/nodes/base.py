@@ -286,12 +286,14 @@ class ServoNode(SettableNode):
     def maybe_publish_diagnostics(self, now_ns: int | None = None, slack: bool = False) -> None:
         """Publish diagnostics if a diagnostics period has passed (cheap otherwise).
 
-        While :attr:`deferred`, only the drive's call in a period's slack (``slack``) does it.
+        While :attr:`deferred`, only the drive's call in a period's slack (``slack``) does it. A waiting log
+        line (:meth:`note_later`) goes first, one per call (each costs about half a millisecond).
         """
         if self.deferred and not slack:
             return
         if self.notes:
-            self.flush_notes()
+            self.flush_notes(1)
+            return
         now = time.monotonic_ns() if now_ns is None else now_ns
         if not self.diagnostics_due(now):
             return

@@ -279,7 +279,12 @@ class DriveNode(ServoNode):
             if node.notes or node.diagnostics_due(now):
                 node.maybe_publish_diagnostics(now, slack=True)
                 return
-        self.live_sets.slot()
+        for node in (*self.housemates, self):  # live sets (nodes.livesets), the followers' too: they leave them
+            if node.live_sets.queue:
+                node.live_sets.slot()
+                return
+        for node in self.housemates:
+            node.read_ahead()
 
     def status(self) -> tuple[int, str]:
         """ERROR for a plant fault or two sources, WARN in the safe state, else the last second's in-time level."""

@@ -152,7 +152,8 @@ class FollowerNode(ServoNode):
             if due is not None and now >= due:
                 self.due = None
                 self.publish_upto(self.last_k)
-                self.at_slot()  # a period of slack follows its samples
+                if not self.deferred:  # hosted beside a real-time drive: its chores do this (nodes.drive)
+                    self.at_slot()  # a period of slack follows its samples
             if now - self._last_state_ns > self.timing.peer_log_period * NS_PER_S:
                 self._last_state_ns = now
                 self.get_logger().info(f"waiting for drive/state (newest sample {self.last_k})")

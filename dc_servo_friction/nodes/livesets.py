@@ -123,6 +123,7 @@ class LiveSets:
         self.node = node
         self.queue: deque[_Set] = deque()
         self._taking: _Set | None = None
+        self._slot_ns = 0  # monotonic time of the last sample boundary [ns]
         self._last_call: _Set | None = None
         # rclpy names them relative to the namespace ("controller/set_parameters": rclpy.parameter_service)
         names = {f"{prefix}/{s}" for s in SET_SERVICES for prefix in (node.get_name(), node.get_fully_qualified_name())}
@@ -174,6 +175,7 @@ class LiveSets:
 
     def slot(self) -> None:
         """A sample boundary (a period of slack follows): one step of the oldest set (module docstring)."""
+        self._slot_ns = time.monotonic_ns()
         if self.queue:
             self._step(self.queue[0], wait=True)
 
@@ -184,7 +186,7 @@ class LiveSets:
         item = self.queue[0]
         if not self.node.defers_sets():
             self._step(item, wait=False)
-        elif now_ns - item.since > STALL_NS:
+        elif now_ns - max(item.since, self._slot_ns) > STALL_NS:  # no boundary came for that long
             item.since = now_ns
             self._step(item, wait=True)
 
@@ -195,7 +197,7 @@ class LiveSets:
             # (Again if the node changed meanwhile, e.g. an earlier change switched: checked from the present.)
             check, state = self.node.check_spec()
             item.snapshot = (self.node.values, self.node.config, state)
-            item.job = off_loop(check_set, self.node.values, item.params, self.node.config, check, state)
+            item.job = off_loop(check_set, self.node.values, item.params, self.node.config, check, state, lane="check")
             return
         if wait and item.job is not None and not item.job.done():
             return

@@ -11,10 +11,11 @@ which lies :data:`~dc_servo_friction.core.switch.SWITCH_LEAD_S` after the set, t
 The work runs in a process of its own, not in a thread: the check's numpy and scipy calls hold the
 interpreter's lock for milliseconds at a time, which no switch interval breaks up. Measured here with a
 1 kHz loop thread in one process: its wake-ups late by p50 77 us and p99 141 us alone, by p50 545 us and
-p99 4.8 ms while a check ran in a thread beside it. The node's process forks the worker before
-``rclpy.init`` (:func:`start_workers`), and talks to it over one pipe, with no helper thread.
-The worker runs under ordinary scheduling whatever real-time priority the node has, ignores SIGINT (the
-node handles the stop), and dies with the node (``PR_SET_PDEATHSIG``). Jobs are module-level functions;
+p99 4.8 ms while a check ran in a thread beside it. The node's process forks two workers before
+``rclpy.init`` (:func:`start_workers`), one per lane (:data:`LANES`: a set's own check, a change's
+preparation), and talks to each over one pipe, with no helper thread. A worker runs under ordinary
+scheduling whatever real-time priority the node has, ignores SIGINT (the node handles the stop), and
+dies with the node (``PR_SET_PDEATHSIG``). Jobs are module-level functions;
 their arguments and results are pickled (a Config, a GainDecision and a controller core: about 3 kB),
 in the caller's thread. Where no worker runs, the work runs in a thread.
 """
@@ -137,57 +138,64 @@ def _serve(conn: Any, parent_end: Any, parent: int) -> None:
         conn.send(outcome)
 
 
-_workers: list[_Worker] = []
+#: The worker processes, one per lane: "check" runs a set's own check (milliseconds, nodes.livesets), "prepare" a
+#: change's preparation (up to seconds), so that a set's reply never waits behind an earlier change's preparation.
+LANES = ("check", "prepare")
+_workers: dict[str, _Worker] = {}
 
 
 def start_workers() -> bool:
-    """Fork the worker process now, if this process has no thread but its main one; True if it runs.
+    """Fork the worker processes now, if this process has no thread but its main one; True if they run.
 
-    The node's process calls it before ``rclpy.init`` (nodes.process.run_nodes): the worker is a copy
+    The node's process calls it before ``rclpy.init`` (nodes.process.run_nodes): each worker is a copy
     of it, started in milliseconds with the core already imported, and no DDS thread is copied. SIGINT
-    is blocked meanwhile, so that a Ctrl-C to the terminal's process group cannot reach it before it
-    ignores SIGINT. Where the process already has threads (a node built by other code), none is started
+    is blocked meanwhile, so that a Ctrl-C to the terminal's process group cannot reach them before they
+    ignore SIGINT. Where the process already has threads (a node built by other code), none is started
     and the work runs in a thread (:func:`off_loop`).
     """
     with _lock:
-        if _workers and _workers[0].alive():
+        if len(_workers) == len(LANES) and all(w.alive() for w in _workers.values()):
             return True
         _workers.clear()
         if threading.active_count() != 1:
             return False
         blocked = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
         try:
-            _workers.append(_Worker())
+            for lane in LANES:
+                _workers[lane] = _Worker()
         except OSError:  # no process can be started here
+            _workers.clear()
             return False
         finally:
             signal.pthread_sigmask(signal.SIG_SETMASK, blocked)
         return True
 
 
-def off_loop(fn: Callable[..., T], *args: Any) -> Job[T]:
-    """Run ``fn(*args)`` off the loop: in the worker process, else (no worker) in a thread of its own.
+def off_loop(fn: Callable[..., T], *args: Any, lane: str = "prepare") -> Job[T]:
+    """Run ``fn(*args)`` off the loop: in the worker process of ``lane``, else (none) in a thread of its own.
 
     ``fn`` is a module-level function; its arguments and result are pickled (a Config, a GainDecision
     and a controller core are about 3 kB each). Only the pickling runs in the caller's thread.
     """
-    if _workers and _workers[0].alive():
+    worker = _workers.get(lane)
+    if worker is not None and worker.alive():
         try:
-            return _workers[0].submit(fn, args)
+            return worker.submit(fn, args)
         except OSError:  # its pipe broke: it died
-            _workers[0].dead = True
+            worker.dead = True
     return _ThreadJob(fn, args)
 
 
 def warm_up(config: Config) -> None:
-    """Compute the start loop's decision inputs in the worker process (nothing where there is none).
+    """Compute the start loop's decision inputs in the check worker (nothing where there is none).
 
     The worker was forked before the node built its loop, so its caches are empty: the first live
     set's check (:func:`plan_check` of the running loop) would search the margins again there, about
     100 ms. A node sends its start Config once; the check then finds them cached.
     """
-    if _workers and _workers[0].alive():
-        off_loop(decision_inputs, config)
+    worker = _workers.get("check")
+    if worker is not None and worker.alive():
+        off_loop(decision_inputs, config, lane="check")
 
 
 class _ThreadJob(Job[T]):

@@ -96,6 +96,15 @@ def worker_runs_jobs_under_ordinary_scheduling_and_hands_results_and_errors_over
     assert repr(off_loop(gain_for, config).result(timeout=120.0)) == repr(gain_for(config))
 
 
+def a_check_never_waits_behind_a_preparation() -> None:
+    assert start_workers()
+    preparing = off_loop(time.sleep, 30.0)  # a long preparation in the "prepare" lane
+    checked = off_loop(_where, lane="check").result(timeout=60.0)  # a set's check, meanwhile
+    assert not preparing.done()  # answered while the preparation still ran: a process of its own
+    assert checked["pid"] != os.getpid()
+    assert checked["policy"] == os.SCHED_OTHER
+
+
 def worker_that_was_killed_fails_its_jobs_and_leaves_the_work_to_a_thread() -> None:
     assert start_workers()
     pid = off_loop(_where).result(timeout=60.0)["pid"]
@@ -109,6 +118,11 @@ def worker_that_was_killed_fails_its_jobs_and_leaves_the_work_to_a_thread() -> N
 def test_the_work_runs_in_a_worker_process_under_ordinary_scheduling_and_hands_its_result_or_error_over() -> None:
     """Not a thread: the check's numpy calls hold the interpreter's lock for milliseconds (nodes.offloop)."""
     _in_a_fresh_process("worker_runs_jobs_under_ordinary_scheduling_and_hands_results_and_errors_over")
+
+
+def test_a_sets_check_runs_in_a_worker_of_its_own_beside_the_preparations() -> None:
+    """So that a set's reply never waits for an earlier change's preparation (up to seconds)."""
+    _in_a_fresh_process("a_check_never_waits_behind_a_preparation")
 
 
 def test_a_killed_worker_fails_its_jobs_and_the_work_goes_on_in_a_thread() -> None:
