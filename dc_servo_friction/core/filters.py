@@ -13,7 +13,6 @@ import math
 from collections.abc import Sequence
 
 import numpy as np
-from scipy import signal
 
 from dc_servo_friction.core.kernel import Coefficients, State, check_period, kernel
 
@@ -21,6 +20,8 @@ from dc_servo_friction.core.kernel import Coefficients, State, check_period, ker
 def tustin_tf(num: Sequence[float], den: Sequence[float], dt_s: float) -> tuple[list[float], list[float]]:
     """Return (b, a) of the Tustin discretization of num(s)/den(s), normalised so a[0] = 1."""
     check_period(dt_s)
+    from scipy import signal  # here, not at import: scipy.signal costs 0.7 s of every node's start-up
+
     bd, ad, _ = signal.cont2discrete((np.asarray(num, float), np.asarray(den, float)), dt_s, method="bilinear")
     b = np.atleast_1d(np.squeeze(bd)).astype(float)
     a = np.atleast_1d(np.squeeze(ad)).astype(float)
@@ -108,6 +109,8 @@ def _q_matrices(tau_s: float, dt_s: float) -> tuple[Rows, tuple[float, ...], Row
     b = np.array([[0.0], [wq * wq]])
     c = np.vstack([np.eye(2), a[1:2, :]])
     d = np.array([[0.0], [0.0], [wq * wq]])
+    from scipy import signal
+
     ad, bd, cd, dd, _ = signal.cont2discrete((a, b, c, d), dt_s, method="bilinear")
     return (
         tuple(tuple(float(v) for v in row) for row in ad),

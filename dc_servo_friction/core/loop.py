@@ -28,7 +28,6 @@ from dataclasses import dataclass, replace
 from functools import lru_cache
 
 import numpy as np
-from scipy import signal
 
 from dc_servo_friction.core.controller import discrete_controller_tf
 from dc_servo_friction.core.drive import discretize_linear
@@ -131,6 +130,8 @@ class LoopCheck:
 
 def _ss(b: list[float], a: list[float]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """State-space (A, B, C, D) of the discrete b(z)/a(z)."""
+    from scipy import signal  # not at import (core.filters)
+
     am, bm, cm, dm = signal.tf2ss(b, a)
     return np.atleast_2d(am), np.atleast_2d(bm), np.atleast_2d(cm), np.atleast_2d(dm)
 

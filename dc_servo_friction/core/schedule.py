@@ -25,7 +25,6 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from scipy import optimize, signal
 
 from dc_servo_friction.core.params import ControlParams, DriveParams
 from dc_servo_friction.core.schema import ConfigError
@@ -53,6 +52,8 @@ def open_loop(drive: DriveParams, control: ControlParams) -> tuple[np.ndarray, n
     """Return (num, den) in z of the unit-gain discrete loop C(z) P(z) z^-1."""
     dt = control.dt_s
     cn, cd = controller_tf(drive, control)
+    from scipy import signal  # not at import (core.filters)
+
     cbd, cad, _ = signal.cont2discrete((cn, cd), dt, method="bilinear")
     mn, md = motor_tf(drive)
     pbd, pad, _ = signal.cont2discrete((mn, np.polymul(md, [1.0, 0.0])), dt, method="zoh")
@@ -117,6 +118,8 @@ def negative_real_crossings(at: Callable[[float], complex], w: np.ndarray, resp:
     each sign change of the imaginary part on the grid is refined on ``at`` (Brent's method to a
     relative 1e-13 in frequency), so the margins do not depend on the grid.
     """
+    from scipy import optimize  # not at import (core.filters)
+
     crossings = []
     im_, re_ = resp.imag, resp.real
     for j in np.nonzero(np.diff(np.sign(im_)) != 0)[0]:

@@ -279,6 +279,24 @@ class ServoNode(SettableNode):
         """Node-specific key/values of the diagnostics status."""
         return {}
 
+    def hosted_chores(self, now_ns: int) -> None:
+        """One piece of the deferred work of this node and those it hosts (:data:`HOSTS_HOUSEKEEPING`), per call.
+
+        The diagnostics or a log line of a hosted node, else a step of a live set (nodes.livesets; the
+        hosted followers leave theirs to this), else what the hosted nodes' changes prepared off the loop
+        sent back (:meth:`read_ahead`).
+        """
+        for node in self.housemates:
+            if node.notes or node.diagnostics_due(now_ns):
+                node.maybe_publish_diagnostics(now_ns, slack=True)
+                return
+        for node in (*self.housemates, self):
+            if node.live_sets.queue:
+                node.live_sets.slot()
+                return
+        for node in self.housemates:
+            node.read_ahead()
+
     def diagnostics_due(self, now_ns: int) -> bool:
         """True once a diagnostics period has passed since the last publish."""
         return now_ns - self._diag_last_ns >= self.timing.diagnostics_period * NS_PER_S

@@ -267,7 +267,7 @@ class DriveNode(ServoNode):
 
     # ---- housekeeping -----------------------------------------------------------------------
     def _housekeeping(self, now: int) -> None:
-        """The drive's diagnostics when due, else those (or log lines) of one node hosted beside it: one per call."""
+        """The drive's diagnostics when due, else one piece of the hosted chores (:meth:`hosted_chores`)."""
         if self.diagnostics_due(now):
             m = self.count_publishers("drive/state")
             if m > 1 and m != self.publishers_on_state:
@@ -275,16 +275,7 @@ class DriveNode(ServoNode):
             self.publishers_on_state = m
             self.maybe_publish_diagnostics(now)
             return
-        for node in self.housemates:
-            if node.notes or node.diagnostics_due(now):
-                node.maybe_publish_diagnostics(now, slack=True)
-                return
-        for node in (*self.housemates, self):  # live sets (nodes.livesets), the followers' too: they leave them
-            if node.live_sets.queue:
-                node.live_sets.slot()
-                return
-        for node in self.housemates:
-            node.read_ahead()
+        self.hosted_chores(now)
 
     def status(self) -> tuple[int, str]:
         """ERROR for a plant fault or two sources, WARN in the safe state, else the last second's in-time level."""

@@ -32,7 +32,7 @@ import threading
 from collections.abc import Callable
 from typing import Any, Generic, TypeVar
 
-from dc_servo_friction.core.engine import decision_inputs, positive_gain
+from dc_servo_friction.core.engine import decision_inputs, gain_for, positive_gain
 from dc_servo_friction.core.loop import loop_key
 from dc_servo_friction.core.params import Config
 
@@ -187,15 +187,17 @@ def off_loop(fn: Callable[..., T], *args: Any, lane: str = "prepare") -> Job[T]:
 
 
 def warm_up(config: Config) -> None:
-    """Compute the start loop's decision inputs in the check worker (nothing where there is none).
+    """Compute the start loop's gain decision in the workers (nothing where there are none).
 
-    The worker was forked before the node built its loop, so its caches are empty: the first live
-    set's check (:func:`plan_check` of the running loop) would search the margins again there, about
-    100 ms. A node sends its start Config once; the check then finds them cached.
+    The workers were forked before the node built its loop, so their caches are empty: the first live
+    set's check (:func:`plan_check` of the running loop) would search the margins again, about 100 ms,
+    and its preparation would check the whole loop again (a gain set that keeps the decision's inputs
+    takes it from the guard's cache otherwise). A node sends its start Config once to each.
     """
-    worker = _workers.get("check")
-    if worker is not None and worker.alive():
-        off_loop(decision_inputs, config, lane="check")
+    for lane, fn in (("check", decision_inputs), ("prepare", gain_for)):
+        worker = _workers.get(lane)
+        if worker is not None and worker.alive():
+            off_loop(fn, config, lane=lane)
 
 
 class _ThreadJob(Job[T]):
