@@ -16,6 +16,10 @@ command, the model after its samples, the drive after its chores), where a perio
    computing it again (:meth:`LiveSets.take`), the node accepts or refuses it as at start-up, and the
    response goes out. A set that the check refuses is refused with its reason, as before.
 
+Several parameters on the non-atomic service (``ros2 param load``) are set one at a time, as rclpy
+sets them, each checked off the loop from the values the ones before it left; the reply, one result per
+parameter, goes out after the last.
+
 The reply therefore comes some periods later (a few milliseconds), and only the cheap bookkeeping
 of rclpy and the node runs in the loop. A change from a node's owner (nodes.owner), which comes on
 ``/parameter_events``, takes the same path. Where the loop gives no boundary for :data:`STALL_NS`
@@ -30,6 +34,7 @@ header that the later response needs.
 
 from __future__ import annotations
 
+import functools
 import time
 from collections import deque
 from collections.abc import Callable, Mapping, Sequence
@@ -37,6 +42,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 from rcl_interfaces.msg import SetParametersResult
+from rclpy.exceptions import ParameterNotDeclaredException
 from rclpy.parameter import Parameter
 
 from dc_servo_friction.core.params import Config
@@ -133,9 +139,10 @@ class LiveSets:
 
     def _hold(self, srv: Any) -> None:
         run, send = srv.callback, srv.send_response
+        each = srv.srv_name.endswith("/set_parameters")  # one set per parameter (``ros2 param load``), else atomic
 
         def callback(request: Any, response: Any) -> Any:
-            if not self.node.defers_sets():
+            if not self.node.defers_sets() or not request.parameters:
                 return run(request, response)
             header: list[Any] = []  # filled by send_response, right after this returns
             params = [Parameter.from_parameter_msg(p) for p in request.parameters]
@@ -144,11 +151,27 @@ class LiveSets:
                 try:
                     done = run(request, response)
                 except Exception as exc:  # in the loop now: answer the caller, never end the loop
-                    self.node.get_logger().error(f"parameter set failed: {type(exc).__name__}: {exc}")
-                    done = _refused(response, len(params), f"the set failed: {type(exc).__name__}: {exc}")
+                    done = _refused(response, len(params), self._failed(exc))
                 send(done, header[0])
 
-            self._last_call = self.submit(params, answer, header=header)
+            def one(param: Parameter, last: bool) -> None:
+                # rclpy's SetParameters service: each parameter set on its own, one result each.
+                try:
+                    result = self.node.set_parameters_atomically([param])
+                except ParameterNotDeclaredException as exc:
+                    result = SetParametersResult(successful=False, reason=str(exc))
+                except Exception as exc:  # in the loop now: answer the caller, never end the loop
+                    result = SetParametersResult(successful=False, reason=self._failed(exc))
+                response.results.append(result)
+                if last:
+                    send(response, header[0])
+
+            if each:  # each parameter checked off the loop in turn, from the values the ones before left
+                for i, param in enumerate(params):
+                    item = self.submit([param], functools.partial(one, param, i == len(params) - 1), header=header)
+            else:
+                item = self.submit(params, answer, header=header)
+            self._last_call = item
             return _HELD
 
         def send_response(response: Any, header: Any) -> None:
@@ -161,6 +184,12 @@ class LiveSets:
 
         srv.callback = callback
         srv.send_response = send_response
+
+    def _failed(self, exc: Exception) -> str:
+        """Log a set that failed in the loop; the reason its reply gives."""
+        reason = f"the set failed: {type(exc).__name__}: {exc}"
+        self.node.get_logger().error(f"parameter {reason}")
+        return reason
 
     def submit(
         self, params: Sequence[Parameter], carry_out: Callable[[], object], *, header: list[Any] | None = None

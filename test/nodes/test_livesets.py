@@ -57,7 +57,7 @@ def spin(seconds):
 
 def set_(name, value, slots=True):
     # One set, with a sample boundary every 4 ms (slots) or none (the loop stalled or not running).
-    before, old = len(local), ctrl.values[name]
+    before, old = len(local), ctrl.values.get(name)
     future = client.set_parameters([Parameter(name, value=value)])
     held = False
     n = 0
@@ -71,15 +71,28 @@ def set_(name, value, slots=True):
         ctrl.live_sets.poll(time.monotonic_ns())  # as the node's loop does between its waits
     result = future.result().results[0]
     return {"ok": result.successful, "reason": result.reason, "held": held, "slots": n,
-            "local_checks": len(local) - before, "value": ctrl.values[name], "old": old}
+            "local_checks": len(local) - before, "value": ctrl.values.get(name), "old": old}
 
 out = {"worker": worker, "idle": set_("control.Kp_xd", 0.07, slots=False)}
+out["idle_undeclared"] = set_("no.such", 1.0, slots=False)["reason"]  # rclpy's own answer
 ctrl.stepped_k = 10  # the real-time loop runs from here on
 ctrl.epoch_ns = ctrl.get_clock().now().nanoseconds
 out["running"] = set_("control.Kp_xd", 0.06)
 out["staged"] = ctrl._staged is not None
 out["refused"] = set_("drive.J", 1000.0)
 out["stalled"] = set_("control.Kp_xd", 0.065, slots=False)
+# Several parameters on the non-atomic service (``ros2 param load``): each checked off the loop in turn.
+before = len(local)
+future = client.set_parameters(
+    [Parameter("control.Kp_xd", value=0.058), Parameter("control.T_F", value=1.2e-3), Parameter("no.such", value=1.0)]
+)
+t0 = time.monotonic()
+while not future.done() and time.monotonic() - t0 < 20:
+    spin(0.004)
+    ctrl.at_slot()
+out["each"] = {"results": [[r.successful, r.reason] for r in future.result().results],
+               "local_checks": len(local) - before,
+               "values": [ctrl.values["control.Kp_xd"], ctrl.values["control.T_F"]]}
 # A set whose check went stale: another change lands between the check and the set.
 future = client.set_parameters([Parameter("control.Kp_xd", value=0.055)])
 t0 = time.monotonic()
@@ -118,6 +131,10 @@ def test_a_live_set_is_answered_at_sample_boundaries_and_checked_off_the_loop(ex
     assert refused["value"] == refused["old"]
     stalled = out["stalled"]  # no boundary comes: the node's loop takes the set, a step each STALL_NS
     assert stalled["ok"] and stalled["held"] and stalled["value"] == 0.065 and stalled["local_checks"] == 0, stalled
+    each = out["each"]  # as rclpy answers it: one result per parameter; an undeclared one refused by rclpy
+    assert [ok for ok, _ in each["results"]] == [True, True, False], each
+    assert each["results"][2][1] == out["idle_undeclared"] and "undeclared" in out["idle_undeclared"], each
+    assert each["local_checks"] == 0 and each["values"] == [0.058, 1.2e-3], each
     stale = out["stale"]  # checked again from the new values, not applied with the old check's result
     assert stale["ok"] and stale["local_checks"] == 1 and stale["values"] == [0.055, 1.1e-3], stale
 
