@@ -11,7 +11,9 @@ command, the model after its samples, the drive after its chores), where a perio
 
 1. The set's service call is queued, its response held back (the callback returns at once).
 2. At the next boundary the validation and the node's check run in the worker process
-   (nodes.offloop: :func:`check_set`); only their arguments are pickled in the loop.
+   (nodes.offloop: :func:`check_set`); only their arguments are pickled in the loop. A process
+   without workers (the drive's or the reference's alone: their checks are short) runs them at
+   the boundary of step 3 instead, not in a thread beside the loop.
 3. At the first boundary after the worker's answer, rclpy's own set runs with that answer, without
    computing it again (:meth:`LiveSets.take`), the node accepts or refuses it as at start-up, and the
    response goes out. A set that the check refuses is refused with its reason, as before.
@@ -48,7 +50,7 @@ from rclpy.parameter import Parameter
 from dc_servo_friction.core.params import Config
 from dc_servo_friction.core.schema import Value
 from dc_servo_friction.core.timing import TimingParams
-from dc_servo_friction.nodes.offloop import Job, off_loop
+from dc_servo_friction.nodes.offloop import Job, has_worker, off_loop
 from dc_servo_friction.nodes.parameters import changed_values
 
 if TYPE_CHECKING:
@@ -222,7 +224,10 @@ class LiveSets:
     def _step(self, item: _Set, *, wait: bool) -> None:
         if item.header is not None and not item.header:
             return
-        if wait and (item.job is None or (item.job.done() and not self._valid(item))):
+        # Without a worker process (the drive's, the reference's) the check runs here, at this boundary: in a
+        # thread it would hold the interpreter's lock beside the loop (nodes.offloop).
+        fresh = item.job is None or (item.job.done() and not self._valid(item))
+        if wait and fresh and has_worker("check"):
             # (Again if the node changed meanwhile, e.g. an earlier change switched: checked from the present.)
             check, state = self.node.check_spec()
             item.snapshot = (self.node.values, self.node.config, state)

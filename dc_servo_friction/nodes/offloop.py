@@ -171,6 +171,12 @@ def start_workers() -> bool:
         return True
 
 
+def has_worker(lane: str) -> bool:
+    """Whether the worker process of ``lane`` runs (else :func:`off_loop` runs the work in a thread)."""
+    worker = _workers.get(lane)
+    return worker is not None and worker.alive()
+
+
 def off_loop(fn: Callable[..., T], *args: Any, lane: str = "prepare") -> Job[T]:
     """Run ``fn(*args)`` off the loop: in the worker process of ``lane``, else (none) in a thread of its own.
 

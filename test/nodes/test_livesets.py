@@ -12,6 +12,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+from typing import Any
 
 import pytest
 
@@ -22,7 +23,7 @@ from dc_servo_friction.rosenv import private_domain_id, ros_env
 _SCRIPT = r"""
 import json, sys, time
 from dc_servo_friction.nodes import offloop
-worker = offloop.start_workers()
+worker = offloop.start_workers() if sys.argv[2] == "workers" else False
 import rclpy
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -111,14 +112,20 @@ executor.shutdown()
 """
 
 
-@pytest.mark.parametrize("executor", ["events", "waitset"])
-def test_a_live_set_is_answered_at_sample_boundaries_and_checked_off_the_loop(executor: str) -> None:
+def _run(executor: str, workers: str) -> dict[str, Any]:
     env = ros_env(domain_id=private_domain_id(), force_localhost=True)
     done = subprocess.run(
-        [sys.executable, "-c", _SCRIPT, executor], env=env, capture_output=True, text=True, timeout=120, check=False
+        [sys.executable, "-c", _SCRIPT, executor, workers], env=env, capture_output=True, text=True, timeout=120,
+        check=False,
     )
     assert done.returncode == 0, done.stderr[-3000:]
-    out = json.loads(done.stdout.strip().splitlines()[-1])
+    out: dict[str, Any] = json.loads(done.stdout.strip().splitlines()[-1])
+    return out
+
+
+@pytest.mark.parametrize("executor", ["events", "waitset"])
+def test_a_live_set_is_answered_at_sample_boundaries_and_checked_off_the_loop(executor: str) -> None:
+    out = _run(executor, "workers")
     assert out["worker"] is True
     idle = out["idle"]  # before the loop runs: rclpy's own set, answered at once
     assert idle["ok"] and idle["held"] is False and idle["local_checks"] == 1 and idle["value"] == 0.07
@@ -148,3 +155,14 @@ def test_a_set_that_fails_in_the_loop_is_answered_as_refused() -> None:
     assert [(r.successful, r.reason) for r in each.results] == [(False, "the set failed: X")] * 2
     atomic = _refused(SetParametersAtomically.Response(), 2, "the set failed: Y")
     assert (atomic.result.successful, atomic.result.reason) == (False, "the set failed: Y")
+
+
+def test_without_workers_a_live_set_is_checked_at_a_boundary_not_in_a_thread() -> None:
+    """The drive's and the reference's processes have no workers: the check runs at the set's boundary."""
+    out = _run("events", "none")
+    assert out["worker"] is False
+    running = out["running"]
+    assert running["ok"] and running["held"] is True and running["local_checks"] == 1, running
+    assert running["value"] == 0.06
+    refused = out["refused"]
+    assert not refused["ok"] and "Kp" in refused["reason"] and refused["value"] == refused["old"], refused
